@@ -1,0 +1,45 @@
+# Every third-party package of the build is found here, once.
+find_package(Threads REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(Protobuf REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(spdlog REQUIRED)
+
+# LibTorch: Debian's 1.13 (CPU) or the 2.x of a Python torch package (CUDA). Its CMake config
+# injects -D_GLIBCXX_USE_CXX11_ABI into CMAKE_CXX_FLAGS; everything links one ABI.
+find_package(Torch REQUIRED)
+if(TORCH_CXX_FLAGS)
+  set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
+endif()
+
+# Cyclone DDS and OpenCV serve the transport and data libraries (later issues); until those exist
+# the build only reports whether they are present.
+find_package(CycloneDDS QUIET)
+find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs videoio)
+
+set(COLON3R_WITH_CUDA OFF)
+if(NOT COLON3R_CUDA STREQUAL "OFF")
+  set(_torch_cuda OFF)
+  if(TARGET torch_cuda OR CAFFE2_USE_CUDA OR TORCH_CUDA_LIBRARIES)
+    set(_torch_cuda ON)
+  endif()
+  include(CheckLanguage)
+  check_language(CUDA)
+  if(_torch_cuda AND CMAKE_CUDA_COMPILER)
+    set(COLON3R_WITH_CUDA ON)
+  elseif(COLON3R_CUDA STREQUAL "ON")
+    message(FATAL_ERROR "COLON3R_CUDA=ON but LibTorch has CUDA=${_torch_cuda} and nvcc='${CMAKE_CUDA_COMPILER}'")
+  endif()
+endif()
+if(COLON3R_WITH_CUDA)
+  if(NOT CMAKE_CUDA_ARCHITECTURES)
+    set(CMAKE_CUDA_ARCHITECTURES 90)  # H100 / H200 (sm_90)
+  endif()
+  enable_language(CUDA)
+  set(CMAKE_CUDA_STANDARD 17)
+endif()
+
+if(COLON3R_BUILD_TESTS)
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+endif()

@@ -1,0 +1,19 @@
+# Protobuf schemas (configuration now; DDS *.idl types join with the transport library).
+set(_protos ${CMAKE_CURRENT_SOURCE_DIR}/colon3r_config.proto)
+set(_gen_dir ${CMAKE_CURRENT_BINARY_DIR}/colon3r/idl)
+file(MAKE_DIRECTORY ${_gen_dir})
+set(_srcs)
+foreach(_proto ${_protos})
+  get_filename_component(_name ${_proto} NAME_WE)
+  list(APPEND _srcs ${_gen_dir}/${_name}.pb.cc ${_gen_dir}/${_name}.pb.h)
+  add_custom_command(
+    OUTPUT ${_gen_dir}/${_name}.pb.cc ${_gen_dir}/${_name}.pb.h
+    COMMAND protobuf::protoc --cpp_out=${_gen_dir} -I ${CMAKE_CURRENT_SOURCE_DIR} ${_proto}
+    DEPENDS ${_proto} protobuf::protoc
+    COMMENT "protoc ${_name}.proto")
+endforeach()
+add_library(colon3r_idl_proto STATIC ${_srcs})
+add_library(colon3r::idl_proto ALIAS colon3r_idl_proto)
+# Generated code is included as "colon3r/idl/<name>.pb.h".
+target_include_directories(colon3r_idl_proto SYSTEM PUBLIC ${CMAKE_CURRENT_BINARY_DIR})
+target_link_libraries(colon3r_idl_proto PUBLIC protobuf::libprotobuf)

@@ -1,0 +1,185 @@
+#include "colon3r/core/config.hpp"
+
+#include <google/protobuf/io/tokenizer.h>
+#include <google/protobuf/text_format.h>
+
+#include <fstream>
+#include <sstream>
+
+#include "colon3r/core/logging.hpp"
+#include "colon3r/idl/colon3r_config.pb.h"
+
+namespace colon3r {
+namespace {
+
+namespace pb = google::protobuf;
+
+class CollectingErrors : public pb::io::ErrorCollector {
+ public:
+  explicit CollectingErrors(std::string file) : file_(std::move(file)) {}
+  void AddError(int line, pb::io::ColumnNumber column, const std::string& message) override {
+    if (!first_.empty()) return;
+    std::ostringstream os;
+    os << file_ << ":" << (line + 1) << ":" << (column + 1) << ": " << message;
+    first_ = os.str();
+  }
+  void AddWarning(int line, pb::io::ColumnNumber column, const std::string& message) override {}
+  const std::string& first() const { return first_; }
+
+ private:
+  std::string file_;
+  std::string first_;
+};
+
+void CollectLines(const pb::Message& message, const pb::TextFormat::ParseInfoTree* tree,
+                  const std::string& prefix, std::map<std::string, int>* lines) {
+  const pb::Reflection* reflection = message.GetReflection();
+  std::vector<const pb::FieldDescriptor*> fields;
+  reflection->ListFields(message, &fields);
+  for (const pb::FieldDescriptor* field : fields) {
+    const int count = field->is_repeated() ? reflection->FieldSize(message, field) : 1;
+    for (int i = 0; i < count; ++i) {
+      std::string path = prefix + field->name();
+      if (field->is_repeated()) path += "[" + std::to_string(i) + "]";
+      const pb::TextFormat::ParseLocation location =
+          tree->GetLocation(field, field->is_repeated() ? i : -1);
+      if (location.line >= 0) (*lines)[path] = location.line + 1;
+      if (field->cpp_type() == pb::FieldDescriptor::CPPTYPE_MESSAGE) {
+        const pb::TextFormat::ParseInfoTree* nested =
+            tree->GetTreeForNested(field, field->is_repeated() ? i : -1);
+        if (nested == nullptr) continue;
+        const pb::Message& child = field->is_repeated()
+                                       ? reflection->GetRepeatedMessage(message, field, i)
+                                       : reflection->GetMessage(message, field);
+        CollectLines(child, nested, path + ".", lines);
+      }
+    }
+  }
+}
+
+}  // namespace
+
+int TextProtoLocations::LineOf(std::string_view field) const {
+  std::string path(field);
+  while (!path.empty()) {
+    if (auto it = lines_.find(path); it != lines_.end()) return it->second;
+    const size_t dot = path.find_last_of('.');
+    if (dot == std::string::npos) break;
+    path.resize(dot);
+  }
+  return 0;
+}
+
+Status TextProtoLocations::ViolationError(const FieldViolation& violation,
+                                          const pb::Message* message) const {
+  std::ostringstream os;
+  os << file_;
+  if (const int line = LineOf(violation.field); line > 0) os << ":" << line;
+  os << ": " << violation.field;
+  if (message != nullptr) {
+    const std::string value = FieldValueText(*message, violation.field);
+    if (!value.empty()) os << " = " << value;
+  }
+  os << ": " << violation.problem;
+  return InvalidArgumentError(os.str());
+}
+
+std::string FieldValueText(const pb::Message& message, std::string_view field) {
+  const pb::Message* current = &message;
+  std::string_view rest = field;
+  while (true) {
+    const size_t dot = rest.find('.');
+    const std::string_view part = rest.substr(0, dot);
+    const pb::FieldDescriptor* descriptor =
+        current->GetDescriptor()->FindFieldByName(std::string(part));
+    if (descriptor == nullptr || descriptor->is_repeated()) return "";
+    const pb::Reflection* reflection = current->GetReflection();
+    if (dot == std::string_view::npos) {
+      std::string text;
+      pb::TextFormat::PrintFieldValueToString(*current, descriptor, -1, &text);
+      return text;
+    }
+    if (descriptor->cpp_type() != pb::FieldDescriptor::CPPTYPE_MESSAGE) return "";
+    current = &reflection->GetMessage(*current, descriptor);
+    rest = rest.substr(dot + 1);
+  }
+}
+
+Result<TextProtoLocations> ParseTextProto(std::string_view text, const std::string& file,
+                                          pb::Message* message) {
+  message->Clear();
+  CollectingErrors errors(file);
+  pb::TextFormat::ParseInfoTree tree;
+  pb::TextFormat::Parser parser;
+  parser.RecordErrorsTo(&errors);
+  parser.WriteLocationsTo(&tree);
+  parser.AllowUnknownField(false);
+  parser.AllowUnknownExtension(false);
+  if (!parser.ParseFromString(std::string(text), message)) {
+    return InvalidArgumentError(errors.first().empty() ? file + ": cannot parse as " +
+                                                             message->GetTypeName()
+                                                       : errors.first());
+  }
+  std::map<std::string, int> lines;
+  CollectLines(*message, &tree, "", &lines);
+  return TextProtoLocations(file, std::move(lines));
+}
+
+Result<TextProtoLocations> ReadTextProtoFile(const std::string& path, pb::Message* message) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return NotFoundError(path + ": cannot open configuration file");
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) return IoError(path + ": read failed");
+  return ParseTextProto(text.str(), path, message);
+}
+
+std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
+  std::vector<FieldViolation> v;
+  auto require = [&v](bool ok, const char* field, const char* problem) {
+    if (!ok) v.push_back({field, problem});
+  };
+  require(ParseLogLevel(c.logging().level()).ok(), "logging.level",
+          "must be one of trace, debug, info, warn, error, critical, off");
+  require(c.window().frames() >= 2, "window.frames", "must be >= 2 (cross-view needs pairs)");
+  require(c.window().image_size() > 0 && c.window().image_size() % 14 == 0, "window.image_size",
+          "must be a positive multiple of the patch size 14");
+  require(c.optimizer().peak_lr() > 0, "optimizer.peak_lr", "must be > 0");
+  require(c.optimizer().weight_decay() >= 0, "optimizer.weight_decay", "must be >= 0");
+  require(c.optimizer().warmup_updates() >= 0, "optimizer.warmup_updates", "must be >= 0");
+  require(c.lora().rank() >= 1, "lora.rank", "must be >= 1");
+  require(c.lora().alpha() > 0, "lora.alpha", "must be > 0");
+  require(c.lora().last_global_blocks() >= 0, "lora.last_global_blocks", "must be >= 0");
+  require(c.source().updates() >= 0, "source.updates", "must be >= 0");
+  const auto& a = c.adaptation();
+  require(a.updates() >= 0, "adaptation.updates", "must be >= 0");
+  require(a.source_microbatches() >= 1, "adaptation.source_microbatches", "must be >= 1");
+  require(a.lambda_t_start() >= 0, "adaptation.lambda_t_start", "must be >= 0");
+  require(a.lambda_t_end() >= a.lambda_t_start(), "adaptation.lambda_t_end",
+          "must be >= adaptation.lambda_t_start");
+  require(a.lambda_anc() >= 0, "adaptation.lambda_anc", "must be >= 0");
+  require(a.gate().hold_updates() >= 0, "adaptation.gate.hold_updates", "must be >= 0");
+  require(a.gate().ema_momentum() >= 0 && a.gate().ema_momentum() < 1,
+          "adaptation.gate.ema_momentum", "must be in [0, 1)");
+  require(a.gate().tau_sup() >= 0 && a.gate().tau_sup() <= 1, "adaptation.gate.tau_sup",
+          "must be in [0, 1] (a mean reliability weight)");
+  require(a.gate().tau_scale() >= 0, "adaptation.gate.tau_scale", "must be >= 0");
+  const auto& r = c.reliability();
+  require(r.beta() >= 0 && r.beta() <= 1, "reliability.beta", "must be in [0, 1]");
+  require(r.rho_min() > 0, "reliability.rho_min", "must be > 0");
+  require(r.rho_max() >= r.rho_min(), "reliability.rho_max", "must be >= reliability.rho_min");
+  require(r.min_pair_coverage() >= 0 && r.min_pair_coverage() <= 1,
+          "reliability.min_pair_coverage", "must be in [0, 1]");
+  require(r.occlusion_ratio() >= 1, "reliability.occlusion_ratio", "must be >= 1");
+  require(r.border_px() >= 0, "reliability.border_px", "must be >= 0");
+  return v;
+}
+
+Status LoadConfig(const std::string& path, config::Colon3rConfig* config) {
+  ASSIGN_OR_RETURN(TextProtoLocations locations, ReadTextProtoFile(path, config));
+  const std::vector<FieldViolation> violations = ValidateConfig(*config);
+  if (!violations.empty()) return locations.ViolationError(violations.front(), config);
+  return OkStatus();
+}
+
+}  // namespace colon3r

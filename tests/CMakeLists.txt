@@ -1,0 +1,24 @@
+# One gtest binary per library (tests/<lib>/*_test.cpp), plus CLI tests that run the real binary.
+file(GLOB _core_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/core/*_test.cpp)
+colon3r_add_test(core SOURCES ${_core_tests} DEPS colon3r::core)
+
+file(GLOB _tensor_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tensor/*_test.cpp)
+colon3r_add_test(tensor SOURCES ${_tensor_tests} DEPS colon3r::tensor)
+
+file(GLOB _geometry_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/geometry/*_test.cpp)
+if(_geometry_tests)
+  colon3r_add_test(geometry SOURCES ${_geometry_tests} DEPS colon3r::geometry)
+endif()
+
+file(GLOB _metrics_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/metrics/*_test.cpp)
+if(_metrics_tests)
+  colon3r_add_test(metrics SOURCES ${_metrics_tests} DEPS colon3r::metrics)
+endif()
+
+# CLI tests spawn the real `colon3r` binary; they find it through COLON3R_CLI.
+file(GLOB _cli_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
+if(_cli_tests)
+  colon3r_add_test(integration SOURCES ${_cli_tests} DEPS colon3r::metrics colon3r::tensor)
+  target_compile_definitions(integration_test PRIVATE COLON3R_CLI="$<TARGET_FILE:colon3r>")
+  add_dependencies(integration_test colon3r)
+endif()

@@ -1,0 +1,6 @@
+# The `colon3r` command line: one binary, one file per subcommand, a table in commands.cpp.
+add_executable(colon3r
+  colon3r/main.cpp colon3r/commands.cpp colon3r/cmd_info.cpp)
+target_include_directories(colon3r PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/colon3r)
+target_link_libraries(colon3r PRIVATE colon3r::flags colon3r::core colon3r::tensor)
+set_target_properties(colon3r PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
