@@ -1,6 +1,6 @@
 # One gtest binary per library (tests/<lib>/*_test.cpp), plus CLI tests that run the real binary.
 file(GLOB _core_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/core/*_test.cpp)
-colon3r_add_test(core SOURCES ${_core_tests} DEPS colon3r::core)
+colon3r_add_test(core SOURCES ${_core_tests} DEPS colon3r::core nlohmann_json::nlohmann_json)
 
 file(GLOB _tensor_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tensor/*_test.cpp)
 colon3r_add_test(tensor SOURCES ${_tensor_tests} DEPS colon3r::tensor)

@@ -1,14 +1,16 @@
 #include "colon3r/core/check.hpp"
 
-#include <spdlog/spdlog.h>
-
+#include <cstdio>
 #include <cstdlib>
+
+#include "colon3r/core/logging.hpp"
 
 namespace colon3r::internal {
 
 void CheckFailed(const char* file, int line, const char* condition, const std::string& message) {
-  spdlog::critical("CHECK failed at {}:{}: {} {}", file, line, condition, message);
-  spdlog::default_logger()->flush();
+  auto logger = GetLogger("check");
+  logger->critical("CHECK failed at {}:{}: {} {}", file, line, condition, message);
+  logger->flush();
   std::abort();
 }
 

@@ -16,18 +16,34 @@ namespace pb = google::protobuf;
 
 class CollectingErrors : public pb::io::ErrorCollector {
  public:
-  explicit CollectingErrors(std::string file) : file_(std::move(file)) {}
+  CollectingErrors(std::string file, std::string_view text) : file_(std::move(file)), text_(text) {}
+  // Quotes the offending line so that the field is named even where protobuf's message is not.
   void AddError(int line, pb::io::ColumnNumber column, const std::string& message) override {
     if (!first_.empty()) return;
     std::ostringstream os;
     os << file_ << ":" << (line + 1) << ":" << (column + 1) << ": " << message;
+    const std::string quoted = LineText(line);
+    if (!quoted.empty()) os << " (in `" << quoted << "`)";
     first_ = os.str();
   }
   void AddWarning(int line, pb::io::ColumnNumber column, const std::string& message) override {}
   const std::string& first() const { return first_; }
 
  private:
+  std::string LineText(int line) const {
+    size_t begin = 0;
+    for (int i = 0; i < line && begin != std::string_view::npos; ++i) {
+      begin = text_.find('\n', begin);
+      if (begin != std::string_view::npos) ++begin;
+    }
+    if (begin == std::string_view::npos || begin >= text_.size()) return "";
+    const size_t end = text_.find('\n', begin);
+    std::string_view l = text_.substr(begin, end == std::string_view::npos ? end : end - begin);
+    while (!l.empty() && (l.front() == ' ' || l.front() == '\t')) l.remove_prefix(1);
+    return std::string(l.substr(0, 120));
+  }
   std::string file_;
+  std::string_view text_;
   std::string first_;
 };
 
@@ -108,7 +124,7 @@ std::string FieldValueText(const pb::Message& message, std::string_view field) {
 Result<TextProtoLocations> ParseTextProto(std::string_view text, const std::string& file,
                                           pb::Message* message) {
   message->Clear();
-  CollectingErrors errors(file);
+  CollectingErrors errors(file, text);
   pb::TextFormat::ParseInfoTree tree;
   pb::TextFormat::Parser parser;
   parser.RecordErrorsTo(&errors);

@@ -1,0 +1,51 @@
+// Paths for tests: the shared fixtures beside the checkout and a fresh temporary directory.
+#pragma once
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+
+namespace colon3r::testing {
+
+// ../shared of the source tree (COLON3R_SHARED_DIR overrides it).
+inline std::string SharedDir() {
+  if (const char* env = std::getenv("COLON3R_SHARED_DIR")) return env;
+#ifdef COLON3R_SOURCE_DIR
+  return std::string(COLON3R_SOURCE_DIR) + "/../shared";
+#else
+  return "../shared";
+#endif
+}
+
+// A new empty directory unique to the running test, removed by the destructor.
+class TempDir {
+ public:
+  TempDir() {
+    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    std::string name = "colon3r-test";
+    if (info != nullptr) name += std::string("-") + info->test_suite_name() + "-" + info->name();
+    for (char& c : name) {
+      if (c == '/') c = '_';
+    }
+    path_ = std::filesystem::temp_directory_path() / (name + "-" + std::to_string(::getpid()));
+    std::filesystem::remove_all(path_);
+    std::filesystem::create_directories(path_);
+  }
+  ~TempDir() {
+    std::error_code ignored;
+    std::filesystem::remove_all(path_, ignored);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+
+  std::string path() const { return path_.string(); }
+  std::string File(const std::string& name) const { return (path_ / name).string(); }
+
+ private:
+  std::filesystem::path path_;
+};
+
+}  // namespace colon3r::testing

@@ -1,0 +1,100 @@
+#include "colon3r/core/config.hpp"
+
+#include <fstream>
+
+#include "colon3r/idl/colon3r_config.pb.h"
+#include "colon3r/testing/paths.hpp"
+#include "colon3r/testing/status_matchers.hpp"
+
+namespace colon3r {
+namespace {
+
+using ::colon3r::testing::StatusIs;
+using ::colon3r::testing::TempDir;
+using ::testing::AllOf;
+using ::testing::HasSubstr;
+
+Status LoadText(const TempDir& dir, const std::string& text, config::Colon3rConfig* config) {
+  const std::string path = dir.File("c.pbtxt");
+  std::ofstream(path) << text;
+  return LoadConfig(path, config);
+}
+
+TEST(Config, DefaultsAreThePapersValues) {
+  const config::Colon3rConfig c;
+  EXPECT_EQ(c.window().frames(), 8);
+  EXPECT_EQ(c.lora().rank(), 16);
+  EXPECT_EQ(c.lora().last_global_blocks(), 12);
+  EXPECT_EQ(c.source().updates(), 4000);
+  EXPECT_EQ(c.adaptation().updates(), 6000);
+  EXPECT_EQ(c.adaptation().source_microbatches(), 3);
+  EXPECT_DOUBLE_EQ(c.optimizer().peak_lr(), 2e-5);
+  EXPECT_EQ(c.adaptation().gate().hold_updates(), 500);
+  EXPECT_DOUBLE_EQ(c.adaptation().gate().ema_momentum(), 0.996);
+  EXPECT_DOUBLE_EQ(c.adaptation().lambda_t_start(), 0.025);
+  EXPECT_DOUBLE_EQ(c.adaptation().lambda_t_end(), 0.5);
+  EXPECT_DOUBLE_EQ(c.adaptation().lambda_anc(), 0.05);
+  EXPECT_DOUBLE_EQ(c.reliability().beta(), 0.1);
+  EXPECT_DOUBLE_EQ(c.reliability().rho_min(), 0.5);
+  EXPECT_DOUBLE_EQ(c.reliability().rho_max(), 2.0);
+  EXPECT_DOUBLE_EQ(c.adaptation().gate().tau_sup(), 0.05);
+  EXPECT_DOUBLE_EQ(c.adaptation().gate().tau_scale(), 0.15);
+  EXPECT_TRUE(ValidateConfig(c).empty());
+}
+
+TEST(Config, ShippedConfigurationsLoad) {
+  for (const char* name : {"defaults.pbtxt"}) {
+    config::Colon3rConfig c;
+    EXPECT_OK(LoadConfig(std::string(COLON3R_SOURCE_DIR) + "/configs/" + name, &c)) << name;
+  }
+}
+
+TEST(Config, ReadsValuesAndKeepsDefaultsForTheRest) {
+  TempDir dir;
+  config::Colon3rConfig c;
+  ASSERT_OK(LoadText(dir, "# comment\nadaptation {\n  gate { tau_sup: 0.2 }\n  updates: 10\n}\n", &c));
+  EXPECT_DOUBLE_EQ(c.adaptation().gate().tau_sup(), 0.2);
+  EXPECT_EQ(c.adaptation().updates(), 10);
+  EXPECT_DOUBLE_EQ(c.adaptation().gate().ema_momentum(), 0.996);
+}
+
+TEST(Config, UnknownFieldNamesFileLineAndField) {
+  TempDir dir;
+  config::Colon3rConfig c;
+  EXPECT_THAT(LoadText(dir, "window { frames: 8 }\nadaptation {\n  gate { tau: 0.2 }\n}\n", &c),
+              StatusIs(StatusCode::kInvalidArgument,
+                       AllOf(HasSubstr("c.pbtxt:3:"), HasSubstr("\"tau\""))));
+}
+
+TEST(Config, WrongTypeNamesTheLine) {
+  TempDir dir;
+  config::Colon3rConfig c;
+  EXPECT_THAT(LoadText(dir, "window {\n  frames: \"eight\"\n}\n", &c),
+              StatusIs(StatusCode::kInvalidArgument, AllOf(HasSubstr("c.pbtxt:2:"),
+                                                           HasSubstr("frames"))));
+}
+
+TEST(Config, BadValueNamesFileLineFieldValueAndConstraint) {
+  TempDir dir;
+  config::Colon3rConfig c;
+  EXPECT_THAT(
+      LoadText(dir, "seed: 3\nadaptation {\n  updates: 5\n  gate {\n    ema_momentum: 1.5\n  }\n}\n",
+               &c),
+      StatusIs(StatusCode::kInvalidArgument,
+               AllOf(HasSubstr("c.pbtxt:5: adaptation.gate.ema_momentum = 1.5"),
+                     HasSubstr("must be in [0, 1)"))));
+  EXPECT_THAT(LoadText(dir, "reliability { rho_min: 3 rho_max: 2 }\n", &c),
+              StatusIs(StatusCode::kInvalidArgument,
+                       HasSubstr("c.pbtxt:1: reliability.rho_max = 2: must be >= reliability.rho_min")));
+  EXPECT_THAT(LoadText(dir, "logging { level: \"loud\" }\n", &c),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("logging.level = \"loud\"")));
+}
+
+TEST(Config, MissingFileIsNotFound) {
+  config::Colon3rConfig c;
+  EXPECT_THAT(LoadConfig("/nonexistent/x.pbtxt", &c),
+              StatusIs(StatusCode::kNotFound, HasSubstr("/nonexistent/x.pbtxt")));
+}
+
+}  // namespace
+}  // namespace colon3r

@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Run ON THE GPU MACHINE (Ubuntu 24.04, LibTorch 2.x + CUDA inside its Python torch package, no
+# Cyclone DDS / GoogleTest / package registry). Unpacks the carried Debian packages of .debs/
+# (see tools/gpu/fetch-debs.sh) into .deps/root, configures with CUDA on against the Python
+# torch's LibTorch, builds, and runs ctest. Timings go to stdout and, when $OUT is set, to
+# $OUT/gpu-build.txt.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+ROOT=$PWD/.deps/root
+PROTO_ROOT=$PWD/.deps/protobuf
+BUILD_DIR=${COLON3R_BUILD_DIR:-build-gpu}
+t0=$(date +%s)
+
+mkdir -p "$ROOT" "$PROTO_ROOT"
+for f in .debs/*.deb; do
+  case "$(basename "$f")" in
+    *protobuf*|*protoc*) dpkg -x "$f" "$PROTO_ROOT" ;;
+    *) dpkg -x "$f" "$ROOT" ;;
+  esac
+done
+LIBDIR=$ROOT/usr/lib/x86_64-linux-gnu
+export LD_LIBRARY_PATH=$LIBDIR${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
+export PATH=$ROOT/usr/bin:$PATH
+
+PREFIX="$ROOT/usr"
+if ! command -v protoc >/dev/null || ! [ -f /usr/include/google/protobuf/message.h ]; then
+  echo "gpu/build: no system protobuf: using the carried Debian protobuf 3.21"
+  PREFIX="$PREFIX;$PROTO_ROOT/usr"
+  export PATH=$PROTO_ROOT/usr/bin:$PATH
+  export LD_LIBRARY_PATH=$PROTO_ROOT/usr/lib/x86_64-linux-gnu:$LD_LIBRARY_PATH
+fi
+
+TORCH_PREFIX=$(python3 -c 'import torch; print(torch.utils.cmake_prefix_path)')
+TORCH_VERSION=$(python3 -c 'import torch; print(torch.__version__)')
+echo "gpu/build: torch $TORCH_VERSION at $TORCH_PREFIX; nvcc $(nvcc --version | tail -1)"
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader || true
+
+t1=$(date +%s)
+cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DCMAKE_PREFIX_PATH="$TORCH_PREFIX;$PREFIX" \
+  -DCOLON3R_CUDA=ON -DCOLON3R_BUILD_TESTS=ON "$@"
+t2=$(date +%s)
+cmake --build "$BUILD_DIR" -j "$(nproc)"
+t3=$(date +%s)
+set +e
+ctest --test-dir "$BUILD_DIR" --output-on-failure -j 8 --timeout 600
+rc=$?
+set -e
+t4=$(date +%s)
+report="gpu/build: unpack $((t1 - t0)) s, configure $((t2 - t1)) s, build $((t3 - t2)) s on $(nproc) cores, ctest $((t4 - t3)) s (rc=$rc)"
+echo "$report"
+if [ -n "${OUT:-}" ]; then echo "$report" > "$OUT/gpu-build.txt"; fi
+exit $rc

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Installs every Debian package Colon3R builds, tests or runs with. Idempotent: safe to re-run.
+set -euo pipefail
+
+PACKAGES=(
+  build-essential cmake ninja-build ccache pkg-config git
+  libtorch-dev            # LibTorch 1.13 (CPU)
+  libeigen3-dev           # small fixed-size geometry
+  libprotobuf-dev protobuf-compiler  # configuration schemas
+  libspdlog-dev libfmt-dev           # logging
+  nlohmann-json3-dev      # safetensors headers, JSON reports
+  libgtest-dev libgmock-dev          # tests
+  cyclonedds-dev cyclonedds-tools    # DDS transport (idlc, ddsperf)
+  libopencv-dev           # image and video I/O
+)
+
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -eq 0 ]; then
+  echo "setup: all ${#PACKAGES[@]} packages already installed"
+  exit 0
+fi
+echo "setup: installing ${#missing[@]} packages: ${missing[*]}"
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -q
+$SUDO apt-get install -y -q --no-install-recommends "${PACKAGES[@]}"
