@@ -11,6 +11,19 @@ find_package(Torch REQUIRED)
 if(TORCH_CXX_FLAGS)
   set(CMAKE_CXX_FLAGS "${CMAKE_CXX_FLAGS} ${TORCH_CXX_FLAGS}")
 endif()
+# LibTorch 2.x wheels bundle their own fmt (v11+) in torch/include, which comes before the system
+# include directory and breaks spdlog built against the system fmt. A directory holding only a
+# link to the system fmt headers, put first on every include path, restores the right one.
+list(GET TORCH_INCLUDE_DIRS 0 _torch_include)
+if(EXISTS "${_torch_include}/fmt/core.h")
+  find_package(fmt REQUIRED)
+  find_path(COLON3R_SYSTEM_FMT_DIR fmt/core.h PATHS /usr/include NO_DEFAULT_PATH)
+  set(_shim ${CMAKE_BINARY_DIR}/fmt-shim)
+  file(MAKE_DIRECTORY ${_shim})
+  file(CREATE_LINK ${COLON3R_SYSTEM_FMT_DIR}/fmt ${_shim}/fmt SYMBOLIC)
+  include_directories(BEFORE SYSTEM ${_shim})
+  message(STATUS "LibTorch bundles fmt: using the system fmt of ${COLON3R_SYSTEM_FMT_DIR} first")
+endif()
 
 # Cyclone DDS and OpenCV serve the transport and data libraries (later issues); until those exist
 # the build only reports whether they are present.

@@ -15,6 +15,16 @@ if(_metrics_tests)
   colon3r_add_test(metrics SOURCES ${_metrics_tests} DEPS colon3r::metrics)
 endif()
 
+file(GLOB _training_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/training/*_test.cpp)
+if(_training_tests)
+  colon3r_add_test(training SOURCES ${_training_tests} DEPS colon3r::training colon3r::tensor)
+endif()
+
+file(GLOB _model_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/model/*_test.cpp)
+if(_model_tests)
+  colon3r_add_test(model SOURCES ${_model_tests} DEPS colon3r::model)
+endif()
+
 # CLI tests spawn the real `colon3r` binary; they find it through COLON3R_CLI.
 file(GLOB _cli_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
 if(_cli_tests)

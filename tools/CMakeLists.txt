@@ -1,6 +1,7 @@
 # The `colon3r` command line: one binary, one file per subcommand, a table in commands.cpp.
 add_executable(colon3r
-  colon3r/main.cpp colon3r/commands.cpp colon3r/cmd_info.cpp colon3r/cmd_metrics.cpp)
+  colon3r/main.cpp colon3r/commands.cpp colon3r/cmd_info.cpp colon3r/cmd_metrics.cpp
+  colon3r/cmd_example_window.cpp)
 target_include_directories(colon3r PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/colon3r)
 target_link_libraries(colon3r PRIVATE colon3r::flags colon3r::core colon3r::tensor colon3r::metrics)
 target_compile_definitions(colon3r PRIVATE COLON3R_HAVE_METRICS)

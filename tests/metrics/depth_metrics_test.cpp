@@ -23,8 +23,8 @@ at::Tensor Make(const std::vector<double>& values, at::IntArrayRef shape) {
 // Two frames of 2x2. Frame 1 has one masked pixel (pred 1000, a huge error) and one pixel with
 // d* = 0 (invalid by definition), so 6 pixels count.
 struct DepthFixture {
-  at::Tensor gt = Make({1, 2, 4, 5,      // frame 0
-                        10, 2, 0, 8},    // frame 1: (0,1) masked, (1,0) d* = 0
+  at::Tensor gt = Make({1, 2, 4, 5,    // frame 0
+                        10, 2, 0, 8},  // frame 1: (0,1) masked, (1,0) d* = 0
                        {2, 2, 2});
   at::Tensor pred = Make({1.1, 2.6, 4, 4,  //
                           12, 1000, 3, 9.6},
@@ -45,9 +45,9 @@ TEST(DepthMetrics, MatchesHandComputedValuesPooledOverFrames) {
 
 TEST(DepthMetrics, Float32InputsAndUint8MaskGiveTheSameValues) {
   DepthFixture f;
-  ASSERT_OK_AND_ASSIGN(DepthMetrics m, ComputeDepthMetrics(f.pred.to(at::kFloat),
-                                                           f.gt.to(at::kFloat),
-                                                           f.valid.to(at::kByte)));
+  ASSERT_OK_AND_ASSIGN(
+      DepthMetrics m,
+      ComputeDepthMetrics(f.pred.to(at::kFloat), f.gt.to(at::kFloat), f.valid.to(at::kByte)));
   EXPECT_EQ(m.valid_pixels, 6);
   EXPECT_NEAR(m.abs_rel, 1.0 / 6.0, 1e-6);  // float32 rounding of the inputs only
   EXPECT_NEAR(m.delta1, 4.0 / 6.0, 1e-12);
@@ -57,10 +57,10 @@ TEST(DepthMetrics, InvalidPixelsWithHugeErrorsDoNotChangeTheResult) {
   DepthFixture f;
   ASSERT_OK_AND_ASSIGN(DepthMetrics before, ComputeDepthMetrics(f.pred, f.gt, f.valid));
   at::Tensor pred = f.pred.clone();
-  pred[1][0][1] = 1e12;                                       // masked pixel
-  pred[1][1][0] = std::numeric_limits<double>::quiet_NaN();   // pixel with d* = 0
+  pred[1][0][1] = 1e12;                                      // masked pixel
+  pred[1][1][0] = std::numeric_limits<double>::quiet_NaN();  // pixel with d* = 0
   at::Tensor gt = f.gt.clone();
-  gt[1][0][1] = std::numeric_limits<double>::infinity();      // masked and non-finite GT
+  gt[1][0][1] = std::numeric_limits<double>::infinity();  // masked and non-finite GT
   ASSERT_OK_AND_ASSIGN(DepthMetrics after, ComputeDepthMetrics(pred, gt, f.valid));
   EXPECT_EQ(after.valid_pixels, before.valid_pixels);
   EXPECT_DOUBLE_EQ(after.abs_rel, before.abs_rel);
@@ -102,10 +102,9 @@ TEST(DepthMetrics, ShapeMismatchNamesTheTensorAndTheExpectedShape) {
   EXPECT_THAT(ComputeDepthMetrics(at::ones({2, 2}, at::kDouble), pred).status(),
               StatusIs(StatusCode::kInvalidArgument,
                        HasSubstr("pred_depth has shape [2,2], expected [S,H,W]")));
-  EXPECT_THAT(
-      ComputeDepthMetrics(pred, pred, at::ones({1, 2, 2}, at::kBool)).status(),
-      StatusIs(StatusCode::kInvalidArgument,
-               HasSubstr("gt_valid has shape [1,2,2], expected [2,2,2] like pred_depth")));
+  EXPECT_THAT(ComputeDepthMetrics(pred, pred, at::ones({1, 2, 2}, at::kBool)).status(),
+              StatusIs(StatusCode::kInvalidArgument,
+                       HasSubstr("gt_valid has shape [1,2,2], expected [2,2,2] like pred_depth")));
   EXPECT_THAT(ComputeDepthMetrics(pred, pred, at::ones({2, 2, 2}, at::kFloat)).status(),
               StatusIs(StatusCode::kInvalidArgument,
                        AllOf(HasSubstr("gt_valid has dtype Float"), HasSubstr("bool"))));

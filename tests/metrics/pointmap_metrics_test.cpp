@@ -23,7 +23,7 @@ at::Tensor Make(const std::vector<double>& values, at::IntArrayRef shape) {
 
 // Two frames of 1x3 pixels: four valid ones, one masked (huge prediction) and one with a NaN GT.
 struct PointmapFixture {
-  at::Tensor gt = Make({1, 0, 0, /**/ 0, 1, 0, /**/ 5, 5, 5,       // frame 0; (0,2) masked
+  at::Tensor gt = Make({1, 0, 0, /**/ 0, 1, 0, /**/ 5, 5, 5,      // frame 0; (0,2) masked
                         0, 0, 1, /**/ 0, 0, 1, /**/ kNan, 0, 0},  // frame 1; (0,2) NaN GT
                        {2, 1, 3, 3});
   at::Tensor pred = Make({2, 0, 0, /**/ 0, 2, 0, /**/ 1e9, 1e9, 1e9,  //
@@ -54,8 +54,7 @@ TEST(PointmapMetrics, InvariantToTheScaleOfEitherPointmap) {
   ASSERT_GT(base.l2_mean, 0.01);
   for (double factor : {1e-3, 0.5, 7.3, 1e4}) {
     SCOPED_TRACE(factor);
-    ASSERT_OK_AND_ASSIGN(PointmapMetrics scaled,
-                         ComputePointmapMetrics(pred * factor, gt, valid));
+    ASSERT_OK_AND_ASSIGN(PointmapMetrics scaled, ComputePointmapMetrics(pred * factor, gt, valid));
     EXPECT_NEAR(scaled.l2_mean, base.l2_mean, 1e-12 * base.l2_mean);
     EXPECT_NEAR(scaled.l2_p95, base.l2_p95, 1e-12 * base.l2_p95);
     EXPECT_NEAR(scaled.pred_scale, factor * base.pred_scale, 1e-12 * factor * base.pred_scale);

@@ -50,12 +50,10 @@ struct PoseFixture {
   at::Tensor first = Homogeneous(Rotation(1, 30), {1, -2, 3});
   at::Tensor gt_rel0 = Homogeneous(at::matmul(Rotation(2, 5), Rotation(0, -7)), {0.4, 0.1, 2});
   at::Tensor gt_rel1 = Homogeneous(Rotation(1, 12), {-0.3, 0.2, 1.5});
-  at::Tensor pred_rel0 = Homogeneous(at::matmul(gt_rel0.narrow(0, 0, 3).narrow(1, 0, 3),
-                                                Rotation(2, 10)),
-                                     {0.4, 0.1, 2.5});
-  at::Tensor pred_rel1 = Homogeneous(at::matmul(gt_rel1.narrow(0, 0, 3).narrow(1, 0, 3),
-                                                Rotation(0, 20)),
-                                     {-0.3, 1.4, 0.6});
+  at::Tensor pred_rel0 = Homogeneous(
+      at::matmul(gt_rel0.narrow(0, 0, 3).narrow(1, 0, 3), Rotation(2, 10)), {0.4, 0.1, 2.5});
+  at::Tensor pred_rel1 = Homogeneous(
+      at::matmul(gt_rel1.narrow(0, 0, 3).narrow(1, 0, 3), Rotation(0, 20)), {-0.3, 1.4, 0.6});
   at::Tensor gt = Chain(first, {gt_rel0, gt_rel1});
   at::Tensor pred = Chain(at::eye(4, at::kDouble), {pred_rel0, pred_rel1});
 };
@@ -109,10 +107,10 @@ TEST(RelativePoseError, ErrorsNameTheTensorAndTheExpectedShape) {
                                  "[S,4,4]")));
   EXPECT_THAT(ComputeRelativePoseError(p.narrow(0, 0, 1), p.narrow(0, 0, 1)).status(),
               StatusIs(StatusCode::kInvalidArgument, HasSubstr("expected S >= 2")));
-  EXPECT_THAT(ComputeRelativePoseError(at::ones({2, 4, 4}, at::kDouble),
-                                       at::ones({2, 4, 4}, at::kDouble))
-                  .status(),
-              StatusIs(StatusCode::kInvalidArgument, HasSubstr("bottom row is not [0,0,0,1]")));
+  EXPECT_THAT(
+      ComputeRelativePoseError(at::ones({2, 4, 4}, at::kDouble), at::ones({2, 4, 4}, at::kDouble))
+          .status(),
+      StatusIs(StatusCode::kInvalidArgument, HasSubstr("bottom row is not [0,0,0,1]")));
 }
 
 }  // namespace

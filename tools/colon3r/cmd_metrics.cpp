@@ -78,9 +78,8 @@ Result<Window> ReadWindow(const SafetensorsFile& file, at::Tensor depth,
   window.depth = std::move(depth);
   ASSIGN_OR_RETURN(window.world_points,
                    ReadWindowTensor(file, "world_points", DType::kF64, {s, h, w, 3}, like_depth));
-  ASSIGN_OR_RETURN(window.extrinsics,
-                   ReadWindowTensor(file, "extrinsics", DType::kF64, {s, 3, 4},
-                                    "([S,3,4] with S " + like_depth + ")"));
+  ASSIGN_OR_RETURN(window.extrinsics, ReadWindowTensor(file, "extrinsics", DType::kF64, {s, 3, 4},
+                                                       "([S,3,4] with S " + like_depth + ")"));
   return window;
 }
 
@@ -109,8 +108,8 @@ Status RunMetrics(const Flags& flags) {
     std::vector<int64_t> shown = pixel_shape;
     if (pred_raw_depth.dim() == 4) shown.insert(shown.begin(), 1);
     return InvalidArgumentError(pred_path + ": tensor 'depth' has shape " +
-                                Sizes(pred_raw_depth.sizes()) + ", expected " +
-                                ShapeString(shown) + " " + like_gt);
+                                Sizes(pred_raw_depth.sizes()) + ", expected " + ShapeString(shown) +
+                                " " + like_gt);
   }
   ASSIGN_OR_RETURN(Window pred, ReadWindow(pred_file, pred_depth, like_gt));
 
@@ -140,17 +139,17 @@ Status RunMetrics(const Flags& flags) {
 }  // namespace
 
 Command MetricsCommand() {
-  return {"metrics",
-          "AbsRel, delta_1, pointmap L2/p95 and RPE of one predicted window against ground truth",
-          "colon3r metrics --pred P.safetensors --gt G.safetensors [--json]",
-          {
-              {"pred", "prediction: depth [S,H,W], world_points [S,H,W,3], extrinsics [S,3,4]",
-               false, true, ""},
-              {"gt", "ground truth: the same tensors plus valid [S,H,W] (U8 or BOOL)", false, true,
-               ""},
-              {"json", "print one JSON object instead of a Markdown table", true, false, ""},
-          },
-          &RunMetrics};
+  return {
+      "metrics",
+      "AbsRel, delta_1, pointmap L2/p95 and RPE of one predicted window against ground truth",
+      "colon3r metrics --pred P.safetensors --gt G.safetensors [--json]",
+      {
+          {"pred", "prediction: depth [S,H,W], world_points [S,H,W,3], extrinsics [S,3,4]", false,
+           true, ""},
+          {"gt", "ground truth: the same tensors plus valid [S,H,W] (U8 or BOOL)", false, true, ""},
+          {"json", "print one JSON object instead of a Markdown table", true, false, ""},
+      },
+      &RunMetrics};
 }
 
 }  // namespace colon3r::cli

@@ -5,6 +5,7 @@ namespace colon3r::cli {
 const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {
       VersionCommand(),
+      ExampleWindowCommand(),
 #ifdef COLON3R_HAVE_METRICS
       MetricsCommand(),
 #endif

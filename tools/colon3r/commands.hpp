@@ -24,5 +24,6 @@ const std::vector<Command>& Commands();
 // Declared by each cmd_*.cpp.
 Command VersionCommand();
 Command MetricsCommand();
+Command ExampleWindowCommand();
 
 }  // namespace colon3r::cli

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run ON THE GPU MACHINE (Ubuntu 24.04, LibTorch 2.x + CUDA inside its Python torch package, no
 # Cyclone DDS / GoogleTest / package registry). Unpacks the carried Debian packages of .debs/
-# (see tools/gpu/fetch-debs.sh) into .deps/root, configures with CUDA on against the Python
+# (see tools/gpu/pack.sh) into .deps/root, configures with CUDA on against the Python
 # torch's LibTorch, builds, and runs ctest. Timings go to stdout and, when $OUT is set, to
 # $OUT/gpu-build.txt.
 set -euo pipefail
@@ -28,6 +28,10 @@ if ! command -v protoc >/dev/null || ! [ -f /usr/include/google/protobuf/message
   PREFIX="$PREFIX;$PROTO_ROOT/usr"
   export PATH=$PROTO_ROOT/usr/bin:$PATH
   export LD_LIBRARY_PATH=$PROTO_ROOT/usr/lib/x86_64-linux-gnu:$LD_LIBRARY_PATH
+fi
+
+if [ ! -d ../shared/fixtures ] && [ -d .deps/shared/fixtures ]; then
+  export COLON3R_SHARED_DIR=$PWD/.deps/shared
 fi
 
 TORCH_PREFIX=$(python3 -c 'import torch; print(torch.utils.cmake_prefix_path)')

@@ -102,8 +102,7 @@ at::Tensor PinholeCameras::Unproject(const at::Tensor& pixels, const at::Tensor&
   CheckPointShapes(pixels, 2, "pixels");
   COLON3R_CHECK(pixels.dim() >= 2) << "pixels: expected [N,...,2], got " << ShapeString(pixels);
   COLON3R_CHECK(depth.defined() && depth.sizes() == pixels.sizes().slice(0, pixels.dim() - 1))
-      << "depth: expected " << ShapeString(pixels.select(-1, 0)) << ", got "
-      << ShapeString(depth);
+      << "depth: expected " << ShapeString(pixels.select(-1, 0)) << ", got " << ShapeString(depth);
   const at::Tensor k = RowIntrinsics(intrinsics_, frames, pixels);
   const auto row = RowShape(pixels.size(0), pixels.dim() - 1);
   const at::Tensor fx = k.select(1, 0).select(1, 0).view(row);
@@ -164,10 +163,9 @@ Status ScaramuzzaParams::Validate() const {
   if (height <= 0) {
     return InvalidArgumentError("height: expected > 0, got " + std::to_string(height));
   }
-  const std::pair<const char*, double> fields[] = {{"cx", cx}, {"cy", cy}, {"a0", a0},
-                                                   {"a1", a1}, {"a2", a2}, {"a3", a3},
-                                                   {"a4", a4}, {"c", c},   {"d", d},
-                                                   {"e", e}};
+  const std::pair<const char*, double> fields[] = {{"cx", cx}, {"cy", cy}, {"a0", a0}, {"a1", a1},
+                                                   {"a2", a2}, {"a3", a3}, {"a4", a4}, {"c", c},
+                                                   {"d", d},   {"e", e}};
   for (const auto& [name, value] : fields) {
     if (!std::isfinite(value)) {
       return InvalidArgumentError(std::string(name) + ": expected a finite value, got " +
@@ -177,9 +175,9 @@ Status ScaramuzzaParams::Validate() const {
   if (!(a0 > 0)) return InvalidArgumentError("a0: expected > 0, got " + Num(a0));
   const double det = StretchMatrix(*this).determinant();
   if (!(std::abs(det) > 1e-12)) {
-    return InvalidArgumentError("c, d, e: the stretch matrix must be invertible, got det = " +
-                                Num(det) + " (c=" + Num(c) + ", d=" + Num(d) + ", e=" + Num(e) +
-                                ")");
+    return InvalidArgumentError(
+        "c, d, e: the stretch matrix must be invertible, got det = " + Num(det) + " (c=" + Num(c) +
+        ", d=" + Num(d) + ", e=" + Num(e) + ")");
   }
   return OkStatus();
 }
@@ -193,8 +191,7 @@ at::Tensor ScaramuzzaCamera::Unproject(const at::Tensor& pixels, const at::Tenso
                                        const at::Tensor& /*frames*/) const {
   CheckPointShapes(pixels, 2, "pixels");
   COLON3R_CHECK(depth.defined() && depth.sizes() == pixels.sizes().slice(0, pixels.dim() - 1))
-      << "depth: expected " << ShapeString(pixels.select(-1, 0)) << ", got "
-      << ShapeString(depth);
+      << "depth: expected " << ShapeString(pixels.select(-1, 0)) << ", got " << ShapeString(depth);
   const auto& p = params_;
   const Eigen::Matrix2d inverse = StretchMatrix(p).inverse();
   const at::Tensor px = pixels.to(at::kDouble);

@@ -39,10 +39,10 @@ Result<CrossViewTransfer> TransferAllPairs(const at::Tensor& depth, const at::Te
   }
   const int64_t s = depth.size(0), h = depth.size(1), w = depth.size(2);
   if (h != camera.height() || w != camera.width()) {
-    return InvalidArgumentError("depth: expected [S,H,W] with H=" +
-                                std::to_string(camera.height()) + ", W=" +
-                                std::to_string(camera.width()) + " (the " + camera.Name() +
-                                " camera's image size), got " + ShapeString(depth));
+    return InvalidArgumentError(
+        "depth: expected [S,H,W] with H=" + std::to_string(camera.height()) +
+        ", W=" + std::to_string(camera.width()) + " (the " + camera.Name() +
+        " camera's image size), got " + ShapeString(depth));
   }
   if (!extrinsics.defined() || extrinsics.dim() != 3 || extrinsics.size(0) != s ||
       extrinsics.size(1) != 3 || extrinsics.size(2) != 4) {
@@ -110,8 +110,8 @@ at::Tensor SpecularMask(const at::Tensor& images, double luminance, double satur
   COLON3R_CHECK(images.defined() && images.dim() == 4 && images.size(1) == 3)
       << "images: expected [S,3,H,W], got " << ShapeString(images);
   at::NoGradGuard no_grad;
-  const at::Tensor y = 0.299 * images.select(1, 0) + 0.587 * images.select(1, 1) +
-                       0.114 * images.select(1, 2);
+  const at::Tensor y =
+      0.299 * images.select(1, 0) + 0.587 * images.select(1, 1) + 0.114 * images.select(1, 2);
   const at::Tensor hi = std::get<0>(images.max(1));
   const at::Tensor lo = std::get<0>(images.min(1));
   const at::Tensor sat =

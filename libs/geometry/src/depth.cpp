@@ -11,8 +11,8 @@ using internal::ShapeString;
 at::Tensor DepthToCameraPoints(const at::Tensor& depth, const CameraModel& camera) {
   COLON3R_CHECK(depth.defined() && depth.dim() == 3 && depth.size(1) == camera.height() &&
                 depth.size(2) == camera.width())
-      << "depth: expected [S," << camera.height() << "," << camera.width() << "] ("
-      << camera.Name() << " camera), got " << ShapeString(depth);
+      << "depth: expected [S," << camera.height() << "," << camera.width() << "] (" << camera.Name()
+      << " camera), got " << ShapeString(depth);
   const int64_t s = depth.size(0), h = depth.size(1), w = depth.size(2);
   const at::Tensor pixels =
       PixelGrid(h, w, depth.options()).reshape({1, h * w, 2}).expand({s, h * w, 2});
@@ -28,8 +28,7 @@ at::Tensor DepthToWorldPoints(const at::Tensor& depth, const at::Tensor& extrins
                 extrinsics.size(1) == 3 && extrinsics.size(2) == 4)
       << "extrinsics: expected [" << s << ",3,4], got " << ShapeString(extrinsics);
   const at::Tensor cam = points.reshape({s, h * w, 3});
-  const at::Tensor world =
-      TransformPoints(InvertExtrinsics(extrinsics.to(depth.options())), cam);
+  const at::Tensor world = TransformPoints(InvertExtrinsics(extrinsics.to(depth.options())), cam);
   return world.reshape({s, h, w, 3});
 }
 

@@ -20,8 +20,7 @@ std::vector<int64_t> WithTrailing(at::IntArrayRef lead, std::initializer_list<in
 // sqrt(max(x, 0)) with a zero (not NaN) gradient where x <= 0.
 at::Tensor SqrtPositivePart(const at::Tensor& x) {
   const at::Tensor positive = x > 0;
-  return at::where(positive, at::sqrt(at::where(positive, x, at::ones_like(x))),
-                   at::zeros_like(x));
+  return at::where(positive, at::sqrt(at::where(positive, x, at::ones_like(x))), at::zeros_like(x));
 }
 
 }  // namespace
@@ -32,10 +31,11 @@ at::Tensor QuaternionToMatrix(const at::Tensor& quaternions) {
   const at::Tensor i = quaternions.select(-1, 0), j = quaternions.select(-1, 1);
   const at::Tensor k = quaternions.select(-1, 2), r = quaternions.select(-1, 3);
   const at::Tensor s = 2.0 / (quaternions * quaternions).sum(-1);
-  const at::Tensor m = at::stack({1 - s * (j * j + k * k), s * (i * j - k * r), s * (i * k + j * r),
-                                  s * (i * j + k * r), 1 - s * (i * i + k * k), s * (j * k - i * r),
-                                  s * (i * k - j * r), s * (j * k + i * r), 1 - s * (i * i + j * j)},
-                                 -1);
+  const at::Tensor m =
+      at::stack({1 - s * (j * j + k * k), s * (i * j - k * r), s * (i * k + j * r),
+                 s * (i * j + k * r), 1 - s * (i * i + k * k), s * (j * k - i * r),
+                 s * (i * k - j * r), s * (j * k + i * r), 1 - s * (i * i + j * j)},
+                -1);
   return m.reshape(WithTrailing(quaternions.sizes().slice(0, quaternions.dim() - 1), {3, 3}));
 }
 
@@ -55,12 +55,12 @@ at::Tensor MatrixToQuaternion(const at::Tensor& rotations) {
       -1));
   const at::Tensor a0 = q_abs.select(-1, 0), a1 = q_abs.select(-1, 1);
   const at::Tensor a2 = q_abs.select(-1, 2), a3 = q_abs.select(-1, 3);
-  const at::Tensor quat_by_rijk = at::stack(
-      {at::stack({a0 * a0, m21 - m12, m02 - m20, m10 - m01}, -1),
-       at::stack({m21 - m12, a1 * a1, m10 + m01, m02 + m20}, -1),
-       at::stack({m02 - m20, m10 + m01, a2 * a2, m12 + m21}, -1),
-       at::stack({m10 - m01, m20 + m02, m21 + m12, a3 * a3}, -1)},
-      -2);
+  const at::Tensor quat_by_rijk =
+      at::stack({at::stack({a0 * a0, m21 - m12, m02 - m20, m10 - m01}, -1),
+                 at::stack({m21 - m12, a1 * a1, m10 + m01, m02 + m20}, -1),
+                 at::stack({m02 - m20, m10 + m01, a2 * a2, m12 + m21}, -1),
+                 at::stack({m10 - m01, m20 + m02, m21 + m12, a3 * a3}, -1)},
+                -2);
   // The floor only matters for candidates that are never selected (PyTorch3D's 0.1).
   const at::Tensor candidates = quat_by_rijk / (2.0 * q_abs.unsqueeze(-1).clamp_min(0.1));
   const at::Tensor best = q_abs.argmax(-1);
@@ -95,8 +95,7 @@ at::Tensor ExtriIntriToPoseEncoding(const at::Tensor& extrinsics, const at::Tens
 
 std::pair<at::Tensor, at::Tensor> PoseEncodingToExtriIntri(const at::Tensor& pose_encoding,
                                                            int64_t height, int64_t width) {
-  COLON3R_CHECK(pose_encoding.defined() && pose_encoding.dim() >= 1 &&
-                pose_encoding.size(-1) == 9)
+  COLON3R_CHECK(pose_encoding.defined() && pose_encoding.dim() >= 1 && pose_encoding.size(-1) == 9)
       << "pose_encoding: expected [...,9], got " << ShapeString(pose_encoding);
   const at::Tensor t = pose_encoding.narrow(-1, 0, 3);
   const at::Tensor rotation = QuaternionToMatrix(pose_encoding.narrow(-1, 3, 4));

@@ -13,8 +13,8 @@ Status CheckWindow(const std::string& where, const at::Tensor& depth, const at::
     return InvalidArgumentError(where + ": depth has shape " + internal::ShapeOf(depth) +
                                 ", expected S >= 2 frames for cross-view pairs");
   }
-  RETURN_IF_ERROR(internal::CheckSizes(where, extrinsics, "extrinsics", {s, 3, 4},
-                                       "([S,3,4], S from depth)"));
+  RETURN_IF_ERROR(
+      internal::CheckSizes(where, extrinsics, "extrinsics", {s, 3, 4}, "([S,3,4], S from depth)"));
   if (images.defined()) {
     RETURN_IF_ERROR(internal::CheckSizes(where, images, "images", {s, 3, h, w},
                                          "([S,3,H,W], S,H,W from depth)"));
@@ -52,7 +52,8 @@ Result<CrossViewResidual> ComputeCrossViewResidual(const at::Tensor& depth,
   if (out.pixels == 0) {
     return InvalidArgumentError(where + ": no pixel of any of the " + std::to_string(out.pairs) +
                                 " pairs passes the mask m (in view, positive finite depth, not "
-                                "occluded, not specular), depth shape " + internal::ShapeOf(depth));
+                                "occluded, not specular), depth shape " +
+                                internal::ShapeOf(depth));
   }
   // Eq. 6 with w = m: masked_select keeps only masked terms, so unspecified values elsewhere
   // (pixels of invalid transfers) never enter the mean.

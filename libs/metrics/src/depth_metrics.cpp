@@ -8,8 +8,8 @@ Result<DepthMetrics> ComputeDepthMetrics(const at::Tensor& pred_depth, const at:
                                          const at::Tensor& gt_valid) {
   const std::string where = "ComputeDepthMetrics";
   RETURN_IF_ERROR(internal::CheckRank(where, pred_depth, "pred_depth", 3, "[S,H,W]"));
-  RETURN_IF_ERROR(internal::CheckSizes(where, gt_depth, "gt_depth", pred_depth.sizes(),
-                                       "like pred_depth"));
+  RETURN_IF_ERROR(
+      internal::CheckSizes(where, gt_depth, "gt_depth", pred_depth.sizes(), "like pred_depth"));
   ASSIGN_OR_RETURN(at::Tensor valid, internal::ValidMask(where, gt_valid, "gt_valid",
                                                          pred_depth.sizes(), "like pred_depth"));
   const at::Tensor pred = pred_depth.to(at::kCPU, at::kDouble);
@@ -17,8 +17,10 @@ Result<DepthMetrics> ComputeDepthMetrics(const at::Tensor& pred_depth, const at:
   valid = valid & at::isfinite(gt) & (gt > 0);
   const int64_t n = valid.sum().item<int64_t>();
   if (n == 0) {
-    return InvalidArgumentError(where + ": no valid pixel in the window (gt_valid set and gt_depth "
-                                "finite and > 0), shape " + internal::ShapeOf(pred_depth));
+    return InvalidArgumentError(where +
+                                ": no valid pixel in the window (gt_valid set and gt_depth "
+                                "finite and > 0), shape " +
+                                internal::ShapeOf(pred_depth));
   }
   const at::Tensor d = pred.masked_select(valid);
   const at::Tensor g = gt.masked_select(valid);

@@ -36,8 +36,8 @@ Result<PointmapMetrics> ComputePointmapMetrics(const at::Tensor& pred_points,
     return InvalidArgumentError(where + ": pred_points has shape " +
                                 internal::ShapeOf(pred_points) + ", expected [S,H,W,3]");
   }
-  RETURN_IF_ERROR(internal::CheckSizes(where, gt_points, "gt_points", pred_points.sizes(),
-                                       "like pred_points"));
+  RETURN_IF_ERROR(
+      internal::CheckSizes(where, gt_points, "gt_points", pred_points.sizes(), "like pred_points"));
   const at::IntArrayRef pixel_sizes = pred_points.sizes().slice(0, 3);
   ASSIGN_OR_RETURN(at::Tensor valid, internal::ValidMask(where, gt_valid, "gt_valid", pixel_sizes,
                                                          "like pred_points[...,0]"));
@@ -46,8 +46,10 @@ Result<PointmapMetrics> ComputePointmapMetrics(const at::Tensor& pred_points,
   valid = valid & at::isfinite(gt).all(-1);
   const int64_t n = valid.sum().item<int64_t>();
   if (n == 0) {
-    return InvalidArgumentError(where + ": no valid pixel in the window (gt_valid set and gt_points "
-                                "finite), shape " + internal::ShapeOf(pred_points));
+    return InvalidArgumentError(where +
+                                ": no valid pixel in the window (gt_valid set and gt_points "
+                                "finite), shape " +
+                                internal::ShapeOf(pred_points));
   }
   const at::Tensor valid3 = valid.unsqueeze(-1).expand_as(pred);
   const at::Tensor p = pred.masked_select(valid3).view({n, 3});

@@ -106,8 +106,7 @@ MetricValues Mean(const std::vector<const WindowMetrics*>& rows) {
 }  // namespace
 
 MetricValues MetricValues::FromGroundTruth(const DepthMetrics& depth,
-                                           const PointmapMetrics& pointmap,
-                                           const PoseMetrics& pose,
+                                           const PointmapMetrics& pointmap, const PoseMetrics& pose,
                                            const std::optional<CrossViewResidual>& cv) {
   MetricValues values;
   values.abs_rel = depth.abs_rel;
@@ -132,7 +131,8 @@ std::string ToMarkdown(const MetricValues& values, int precision) {
 }
 
 Status MetricsTable::Add(WindowMetrics window) {
-  const std::string name = "window '" + window.window_id + "' of sequence '" + window.sequence + "'";
+  const std::string name =
+      "window '" + window.window_id + "' of sequence '" + window.sequence + "'";
   if (window.window_id.empty()) {
     return InvalidArgumentError("MetricsTable: window of sequence '" + window.sequence +
                                 "' has an empty window_id");

@@ -18,8 +18,8 @@ std::string ShapeOf(const at::Tensor& tensor);
 Status CheckRank(const std::string& where, const at::Tensor& tensor, const std::string& name,
                  int64_t rank, const std::string& pattern);
 
-// InvalidArgument "<where>: <name> has shape [..], expected [..] <context>" (e.g. "like pred_depth") unless
-// tensor.sizes() == sizes.
+// InvalidArgument "<where>: <name> has shape [..], expected [..] <context>" (e.g. "like
+// pred_depth") unless tensor.sizes() == sizes.
 Status CheckSizes(const std::string& where, const at::Tensor& tensor, const std::string& name,
                   at::IntArrayRef sizes, const std::string& context);
 

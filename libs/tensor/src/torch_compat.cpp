@@ -2,6 +2,8 @@
 
 #include <ATen/Context.h>
 
+#include <cmath>
+
 namespace colon3r {
 
 std::string TorchVersionString() {
@@ -10,5 +12,15 @@ std::string TorchVersionString() {
 }
 
 bool CudaAvailable() { return at::hasCUDA(); }
+
+at::Tensor ScaledDotProductAttention(const at::Tensor& q, const at::Tensor& k,
+                                     const at::Tensor& v) {
+#if COLON3R_TORCH_AT_LEAST(2, 0)
+  return at::scaled_dot_product_attention(q, k, v);
+#else
+  const double scale = std::pow(static_cast<double>(q.size(-1)), -0.5);  // Python d**-0.5
+  return at::matmul(at::softmax(at::matmul(q * scale, k.transpose(-2, -1)), -1), v);
+#endif
+}
 
 }  // namespace colon3r

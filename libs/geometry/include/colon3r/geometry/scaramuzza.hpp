@@ -28,11 +28,12 @@ Eigen::Matrix2d StretchMatrix(const ScaramuzzaParams& params);
 double ScaramuzzaZ(const ScaramuzzaParams& params, double rho);
 
 // Largest radius (pixels, in the unstretched (x'', y'') plane) of the projection domain:
-// rho_max = min(first positive root of k(rho) = z - rho z' = a0 - a2 rho^2 - 2 a3 rho^3 - 3 a4 rho^4,
-// 4 x the radius of the farthest image corner). On [0, rho_max] the angle of the ray
-// (rho, z(rho)) to the optical axis increases strictly, so a root of the projection quartic there
-// is unique and is its smallest positive root; the batched projection searches only there (points
-// whose root lies beyond it would land far outside the image and are reported invalid).
+//   rho_max = min(r_fold, 4 x the radius of the farthest image corner),
+// r_fold = first positive root of k(rho) = z - rho z' = a0 - a2 rho^2 - 2 a3 rho^3 - 3 a4 rho^4.
+// On [0, rho_max] the angle of the ray (rho, z(rho)) to the optical axis increases strictly, so a
+// root of the projection quartic there is unique and is its smallest positive root; the batched
+// projection searches only there (points whose root lies beyond would land far outside the image
+// and are reported invalid). C3VD v1: no fold, rho_max = 3476 px (rays up to ~178.7 degrees).
 double ScaramuzzaMaxRadius(const ScaramuzzaParams& params);
 
 // Renderer back-projection: ray (x'', y'', z(rho)) scaled so its z equals `depth`.

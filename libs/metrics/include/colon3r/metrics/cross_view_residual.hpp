@@ -13,14 +13,14 @@
 namespace colon3r::metrics {
 
 struct CrossViewResidualOptions {
-  double border = 1.0;                     // pixels of margin for u' (METHOD.md §5, mask m)
-  geometry::CrossViewMaskOptions mask;     // occlusion ratio and specular thresholds of m
+  double border = 1.0;                  // pixels of margin for u' (METHOD.md §5, mask m)
+  geometry::CrossViewMaskOptions mask;  // occlusion ratio and specular thresholds of m
 };
 
 struct CrossViewResidual {
-  double cv = 0;            // mean |r| over the masked pixels of all pairs (depth unit)
-  int64_t pixels = 0;       // number of (pair, pixel) terms with m = 1
-  int64_t pairs = 0;        // S (S - 1) directed pairs
+  double cv = 0;       // mean |r| over the masked pixels of all pairs (depth unit)
+  int64_t pixels = 0;  // number of (pair, pixel) terms with m = 1
+  int64_t pairs = 0;   // S (S - 1) directed pairs
 };
 
 // CV = mean over all directed pairs (i, j), i != j, and pixels u with m = 1 of

@@ -14,9 +14,9 @@ namespace colon3r::metrics {
 inline constexpr double kDelta1Threshold = 1.25;
 
 struct DepthMetrics {
-  double abs_rel = 0;         // mean |d - d*| / d*
-  double delta1 = 0;          // fraction in [0,1] of pixels with max(d/d*, d*/d) < 1.25
-  int64_t valid_pixels = 0;   // number of pixels the means pool over
+  double abs_rel = 0;        // mean |d - d*| / d*
+  double delta1 = 0;         // fraction in [0,1] of pixels with max(d/d*, d*/d) < 1.25
+  int64_t valid_pixels = 0;  // number of pixels the means pool over
 };
 
 // AbsRel and delta_1 of predicted depth against ground truth for one window of S frames, pooled

@@ -24,8 +24,8 @@ struct PoseMetrics {
 // For each consecutive pair (i, i+1) and each of prediction and ground truth, the relative motion
 // is X_rel = X_{i+1} X_i^{-1} (4x4 homogeneous; X_i^{-1} is the exact matrix inverse, equal to
 // [R^T | -R^T t] for a rotation). Then
-//   rotation error    = angle of R_gt_rel^T R_pred_rel = acos(clamp((trace - 1)/2, -1, 1)), in degrees
-//   translation error = || t_pred_rel - t_gt_rel ||
+//   rotation error    = angle of R_gt_rel^T R_pred_rel = acos(clamp((trace - 1)/2, -1, 1)), in
+//   degrees translation error = || t_pred_rel - t_gt_rel ||
 // and both are averaged over the S-1 pairs. Computed in float64 from any floating dtype.
 //
 // Errors: InvalidArgument naming the tensor and the expected shape when shapes disagree, are not

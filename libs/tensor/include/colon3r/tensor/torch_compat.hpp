@@ -19,4 +19,11 @@ std::string TorchVersionString();
 // True when this build links CUDA-enabled LibTorch and a CUDA device is visible.
 bool CudaAvailable();
 
+// Attention without mask or dropout: softmax(q k^T / sqrt(D)) v for q [...,Nq,D] and
+// k, v [...,Nk,D] (same leading dims and dtype) -> [...,Nq,D]. LibTorch >= 2.0:
+// at::scaled_dot_product_attention (fused kernels, autograd-aware); 1.13: the plain formula
+// (q * D^-1/2) k^T -> softmax -> v. Same math; the rounding differs by kernel.
+at::Tensor ScaledDotProductAttention(const at::Tensor& q, const at::Tensor& k,
+                                     const at::Tensor& v);
+
 }  // namespace colon3r
