@@ -461,3 +461,33 @@ TEST(CrossViewMask, MasksOutOfViewOccludedAndSpecularPixels) {
 
 }  // namespace
 }  // namespace colon3r::geometry
+
+namespace colon3r::geometry {
+namespace {
+
+// On the GPU machine: the same transfer on CUDA tensors equals the CPU result (float64).
+TEST(TransferAllPairsCuda, MatchesTheCpuResultOnTheGpu) {
+  if (!at::hasCUDA()) GTEST_SKIP() << "no CUDA device in this build / machine";
+  const at::Tensor extrinsics =
+      Stack({CameraAt({0.0, 0.0, 0.0}), CameraAt({0.5, 0.1, 0.3}, Rot(6.0, {0.0, 1.0, 0.2})),
+             CameraAt({-0.4, -0.3, 0.2}, Rot(-5.0, {1.0, 0.3, 0.0}))});
+  const SurfaceSpec plane{Surface::kPlane, Eigen::Vector3d(0.2, -0.1, 1.0).normalized(), 8.0};
+  const PinholeCameras cpu_camera = MakePinhole(3);
+  const at::Tensor depth = RayCastMaps(cpu_camera, extrinsics, plane);
+  ASSERT_OK_AND_ASSIGN(const CrossViewTransfer cpu, TransferAllPairs(depth, extrinsics, cpu_camera));
+  ASSERT_OK_AND_ASSIGN(const PinholeCameras gpu_camera,
+                       PinholeCameras::Create(cpu_camera.intrinsics().to(at::kCUDA), 48, 40));
+  ASSERT_OK_AND_ASSIGN(const CrossViewTransfer gpu,
+                       TransferAllPairs(depth.to(at::kCUDA), extrinsics.to(at::kCUDA), gpu_camera));
+  EXPECT_TRUE(gpu.depth.is_cuda());
+  EXPECT_TRUE(at::equal(gpu.valid.cpu(), cpu.valid));
+  EXPECT_LT(MaxAbsWhere(gpu.depth.cpu() - cpu.depth, cpu.valid), 1e-12);
+  EXPECT_LT(MaxAbsWhere((gpu.pixels.cpu() - cpu.pixels).abs().amax(-1), cpu.valid), 1e-9);
+  const at::Tensor sampled_gpu =
+      SampleBilinear(depth.to(at::kCUDA).index_select(0, gpu.pairs.dst), gpu.pixels);
+  const at::Tensor sampled_cpu = SampleBilinear(depth.index_select(0, cpu.pairs.dst), cpu.pixels);
+  EXPECT_LT(MaxAbsWhere(sampled_gpu.cpu() - sampled_cpu, cpu.valid), 1e-9);
+}
+
+}  // namespace
+}  // namespace colon3r::geometry
