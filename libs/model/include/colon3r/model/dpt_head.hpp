@@ -1,0 +1,66 @@
+// VGGT's DPT heads for depth and world points (VGGT.md §5): four tapped aggregator layers,
+// projections + UV positional embedding + resize, RefineNet fusion (bilinear, align_corners
+// True; residual units whose skip adds the in-place-ReLU'd input), full-resolution output.
+// State-dict prefixes `depth_head.` / `point_head.`.
+#pragma once
+
+#include <ATen/ATen.h>
+#include <torch/nn/module.h>
+
+#include <memory>
+#include <utility>
+#include <vector>
+
+#include "colon3r/model/layers.hpp"
+#include "colon3r/model/vggt_config.hpp"
+
+namespace colon3r::model {
+
+enum class DptActivation {
+  kExp,     // depth = exp(x)                          (output_dim 2)
+  kInvLog,  // points = sign(x) * expm1(|x|)          (output_dim 4)
+};
+
+struct DptOutput {
+  at::Tensor values;      // [B,S,H,W,output_dim-1] (depth [..,1] or points [..,3])
+  at::Tensor confidence;  // [B,S,H,W], 1 + exp(c) > 1
+};
+
+class FeatureFusionBlock;  // dpt_head.cpp
+
+class DptHead : public torch::nn::Module {
+ public:
+  static constexpr int64_t kFramesChunkSize = 8;  // frames per pass (no numeric effect)
+
+  DptHead(const VggtConfig& config, int64_t output_dim, DptActivation activation,
+          const at::TensorOptions& options);
+  // layers: the aggregated list (entries config.dpt_layers must be defined, [B,S,P,2C]);
+  // height, width: the input image size (pixels); patch_start_idx: first patch token.
+  DptOutput Forward(const std::vector<at::Tensor>& layers, int64_t height, int64_t width,
+                    int64_t patch_start_idx) const;
+
+ private:
+  DptOutput ForwardFrames(const std::vector<at::Tensor>& layers, int64_t height, int64_t width,
+                          int64_t patch_start_idx, int64_t begin, int64_t end) const;
+
+  int64_t patch_size_;
+  int64_t output_dim_;
+  DptActivation activation_;
+  std::vector<int64_t> layer_indices_;
+  std::shared_ptr<LayerNorm> norm_;
+  std::vector<std::shared_ptr<Conv2d>> projects_;
+  std::shared_ptr<ConvTranspose2d> resize0_;  // x4
+  std::shared_ptr<ConvTranspose2d> resize1_;  // x2
+  std::shared_ptr<Conv2d> resize3_;           // /2 (index 2 is the identity)
+  std::vector<std::shared_ptr<Conv2d>> layer_rn_;
+  std::vector<std::shared_ptr<FeatureFusionBlock>> refinenets_;  // refinenet1..4
+  std::shared_ptr<Conv2d> output_conv1_;
+  std::shared_ptr<Conv2d> output_conv2_0_;
+  std::shared_ptr<Conv2d> output_conv2_2_;
+};
+
+// The UV positional embedding of a [N,C,h,w] map for an image of aspect `width/height`
+// (§5, _apply_pos_embed: float64 tables cast to float32, times 0.1): x + 0.1 * emb.
+at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t height);
+
+}  // namespace colon3r::model

@@ -1,0 +1,210 @@
+// Building blocks of VGGT (VGGT.md §3.1, §3.3, §3.4, §8) as torch::nn::Module subclasses whose
+// parameter names are the official state-dict names (`weight`, `bias`, `gamma`, `qkv`, ...).
+//
+// Construction allocates parameters with at::empty on the given TensorOptions (any device, the
+// meta device included: shapes only, no memory) and leaves them UNINITIALISED; ResetParameters()
+// (see Initializable) fills them from a generator, or a checkpoint is loaded. Forward functions
+// work in the dtype of the parameters (float32 or float64 on CPU; model.to(dtype)).
+// Forward functions keep no mutable state (concurrent calls are as safe as the LibTorch ops).
+#pragma once
+
+#include <ATen/ATen.h>
+#include <torch/nn/module.h>
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace colon3r::model {
+
+// A module owning parameters that need an initial value (PyTorch's defaults unless stated).
+class Initializable {
+ public:
+  virtual ~Initializable() = default;
+  virtual void ResetParameters(at::Generator& generator) = 0;
+};
+
+// Walks every submodule of `root` (itself included) and resets the Initializable ones, with a
+// CPU generator seeded by `seed` (deterministic by seed; parameters must not be on meta).
+void ResetAllParameters(torch::nn::Module& root, uint64_t seed);
+
+// A child module without parameters of its own that groups others under a name, like Python's
+// nn.Module() / nn.ModuleList (children "0", "1", ...) / nn.Sequential.
+std::shared_ptr<torch::nn::Module> RegisterContainer(torch::nn::Module& parent,
+                                                     const std::string& name);
+
+enum class LinearInit {
+  kPyTorchDefault,  // kaiming_uniform(a = sqrt(5)) weight, U(+-1/sqrt(fan_in)) bias
+  kTruncNormal,     // trunc_normal(std 0.02) weight, zero bias (timm / DINOv2)
+};
+
+// y = x W^T + b. weight [out,in], bias [out].
+class Linear : public torch::nn::Module, public Initializable {
+ public:
+  Linear(int64_t in_features, int64_t out_features, bool bias, const at::TensorOptions& options,
+         LinearInit init = LinearInit::kPyTorchDefault);
+  at::Tensor Forward(const at::Tensor& x) const;
+  void ResetParameters(at::Generator& generator) override;
+  const at::Tensor& weight() const { return weight_; }
+  const at::Tensor& bias() const { return bias_; }  // undefined without bias
+  int64_t in_features() const { return weight_.size(1); }
+  int64_t out_features() const { return weight_.size(0); }
+
+ private:
+  at::Tensor weight_;
+  at::Tensor bias_;
+  LinearInit init_;
+};
+
+// LayerNorm over the last dim. eps is part of the architecture (1e-6 DINO and adaLN, 1e-5 else).
+class LayerNorm : public torch::nn::Module, public Initializable {
+ public:
+  LayerNorm(int64_t dim, double eps, bool affine, const at::TensorOptions& options);
+  at::Tensor Forward(const at::Tensor& x) const;
+  void ResetParameters(at::Generator& generator) override;
+  const at::Tensor& weight() const { return weight_; }  // [dim], undefined without affine
+  const at::Tensor& bias() const { return bias_; }
+
+ private:
+  at::Tensor weight_;
+  at::Tensor bias_;
+  int64_t dim_;
+  double eps_;
+};
+
+// x * gamma (LayerScale). gamma [dim].
+class LayerScale : public torch::nn::Module, public Initializable {
+ public:
+  LayerScale(int64_t dim, double init_value, const at::TensorOptions& options);
+  at::Tensor Forward(const at::Tensor& x) const { return x * gamma_; }
+  void ResetParameters(at::Generator& generator) override;
+  const at::Tensor& gamma() const { return gamma_; }
+
+ private:
+  at::Tensor gamma_;
+  double init_value_;
+};
+
+// 2-D convolution. weight [out,in,k,k], bias [out].
+class Conv2d : public torch::nn::Module, public Initializable {
+ public:
+  Conv2d(int64_t in_channels, int64_t out_channels, int64_t kernel, int64_t stride, int64_t padding,
+         bool bias, const at::TensorOptions& options);
+  at::Tensor Forward(const at::Tensor& x) const;
+  void ResetParameters(at::Generator& generator) override;
+  const at::Tensor& weight() const { return weight_; }
+  const at::Tensor& bias() const { return bias_; }  // undefined without bias
+
+ private:
+  at::Tensor weight_;
+  at::Tensor bias_;
+  int64_t stride_;
+  int64_t padding_;
+};
+
+// 2-D transposed convolution, padding 0. weight [in,out,k,k] (PyTorch layout), bias [out].
+class ConvTranspose2d : public torch::nn::Module, public Initializable {
+ public:
+  ConvTranspose2d(int64_t in_channels, int64_t out_channels, int64_t kernel, int64_t stride,
+                  const at::TensorOptions& options);
+  at::Tensor Forward(const at::Tensor& x) const;
+  void ResetParameters(at::Generator& generator) override;
+  const at::Tensor& weight() const { return weight_; }
+  const at::Tensor& bias() const { return bias_; }
+
+ private:
+  at::Tensor weight_;
+  at::Tensor bias_;
+  int64_t stride_;
+};
+
+// fc1 -> exact (erf) GELU -> fc2.
+class Mlp : public torch::nn::Module {
+ public:
+  Mlp(int64_t in_features, int64_t hidden_features, int64_t out_features,
+      const at::TensorOptions& options, LinearInit init = LinearInit::kPyTorchDefault);
+  at::Tensor Forward(const at::Tensor& x) const;
+  Linear& fc1() const { return *fc1_; }
+  Linear& fc2() const { return *fc2_; }
+
+ private:
+  std::shared_ptr<Linear> fc1_;
+  std::shared_ptr<Linear> fc2_;
+};
+
+// VGGT's 2-D rotary position embedding (§3.3): the first half of each head vector is rotated
+// with the y coordinate, the second with x; inside each half "rotate half" with
+// inv_freq_j = 1 / base^(2j/F) computed in float32; tables of length max(pos)+1 in the dtype
+// of q/k (angles in float32, then cast, then cos/sin).
+class Rope2D {
+ public:
+  // positions: [B',N,2] int64 (y, x); specials at (0,0), patches at (y+1, x+1).
+  Rope2D(at::Tensor positions, int64_t head_dim, at::ScalarType dtype, double base = 100.0);
+  // t: [B',heads,N,head_dim] -> same shape.
+  at::Tensor Apply(const at::Tensor& t) const;
+  const at::Tensor& positions() const { return positions_; }
+
+ private:
+  at::Tensor positions_;
+  at::Tensor cos_;  // [max_pos+1, head_dim/2]
+  at::Tensor sin_;
+};
+
+// Multi-head self-attention (§3.4): qkv Linear (outputs [q|k|v], head-major), optional QK
+// LayerNorm (eps 1e-5) on each head vector, optional RoPE after it, softmax(q k^T/sqrt(d)) v
+// (colon3r::ScaledDotProductAttention), heads concatenated, proj Linear.
+class Attention : public torch::nn::Module {
+ public:
+  Attention(int64_t dim, int64_t num_heads, bool qk_norm, const at::TensorOptions& options,
+            LinearInit init = LinearInit::kPyTorchDefault);
+  // x: [B,N,dim]; rope may be null (no rotary embedding).
+  at::Tensor Forward(const at::Tensor& x, const Rope2D* rope) const;
+  int64_t num_heads() const { return num_heads_; }
+  Linear& qkv() const { return *qkv_; }
+  Linear& proj() const { return *proj_; }
+  bool has_qk_norm() const { return q_norm_ != nullptr; }
+
+ private:
+  std::shared_ptr<Linear> qkv_;
+  std::shared_ptr<LayerNorm> q_norm_;  // null without QK-norm
+  std::shared_ptr<LayerNorm> k_norm_;
+  std::shared_ptr<Linear> proj_;
+  int64_t num_heads_;
+};
+
+struct BlockOptions {
+  int64_t dim = 0;
+  int64_t num_heads = 0;
+  int64_t mlp_ratio = 4;
+  double norm_eps = 1e-5;     // 1e-6 in DINO
+  bool qk_norm = false;       // true in the aggregator
+  double layer_scale = 0.01;  // LayerScale init value (1.0 in DINO)
+  LinearInit linear_init = LinearInit::kPyTorchDefault;
+};
+
+// Pre-norm transformer block: x += ls1(attn(norm1(x))); x += ls2(mlp(norm2(x))).
+class Block : public torch::nn::Module {
+ public:
+  Block(const BlockOptions& block_options, const at::TensorOptions& options);
+  // x: [B,N,dim] -> [B,N,dim].
+  at::Tensor Forward(const at::Tensor& x, const Rope2D* rope = nullptr) const;
+  Attention& attn() const { return *attn_; }
+  Mlp& mlp() const { return *mlp_; }
+
+ private:
+  std::shared_ptr<LayerNorm> norm1_;
+  std::shared_ptr<Attention> attn_;
+  std::shared_ptr<LayerScale> ls1_;
+  std::shared_ptr<LayerNorm> norm2_;
+  std::shared_ptr<Mlp> mlp_;
+  std::shared_ptr<LayerScale> ls2_;
+};
+
+// A list of blocks registered as children "0".."n-1" of a container named `name` of `parent`.
+std::vector<std::shared_ptr<Block>> RegisterBlocks(torch::nn::Module& parent,
+                                                   const std::string& name, int64_t count,
+                                                   const BlockOptions& block_options,
+                                                   const at::TensorOptions& options);
+
+}  // namespace colon3r::model

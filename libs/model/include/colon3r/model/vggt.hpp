@@ -1,0 +1,93 @@
+// VGGT (facebookresearch/vggt, VGGT.md) in LibTorch: aggregator + camera head + depth and point
+// DPT heads, parameters under the official state-dict names (aggregator.*, camera_head.*,
+// depth_head.*, point_head.*). The track head is not ported: its checkpoint tensors are kept
+// aside unchanged (kept_tensors()) so that a save writes them back.
+//
+//   ASSIGN_OR_RETURN(std::shared_ptr<Vggt> model, LoadVggt(path, at::kFloat));  // checkpoint.hpp
+//   model->eval();
+//   ASSIGN_OR_RETURN(VggtOutput out, model->Forward(images));  // images [B,S,3,H,W] in [0,1]
+//
+// Precision: the whole network runs in the dtype of its parameters (model->to(at::kDouble)
+// or at::kFloat); CPU and CUDA. Eval and training mode compute the same (no dropout).
+#pragma once
+
+#include <ATen/ATen.h>
+#include <torch/nn/module.h>
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "colon3r/core/status.hpp"
+#include "colon3r/model/aggregator.hpp"
+#include "colon3r/model/camera_head.hpp"
+#include "colon3r/model/dpt_head.hpp"
+#include "colon3r/model/vggt_config.hpp"
+
+namespace colon3r::model {
+
+// Official output names and shapes (VGGT.md §1). Heads that were not run leave their
+// tensors undefined.
+struct VggtOutput {
+  at::Tensor pose_enc;                    // [B,S,9] last camera iteration, absT_quaR_FoV
+  std::vector<at::Tensor> pose_enc_list;  // 4 x [B,S,9], every iteration (activated)
+  at::Tensor depth;                       // [B,S,H,W,1] z in each camera frame (> 0)
+  at::Tensor depth_conf;                  // [B,S,H,W] > 1
+  at::Tensor world_points;                // [B,S,H,W,3] in the first camera's frame
+  at::Tensor world_points_conf;           // [B,S,H,W] > 1
+  at::Tensor extrinsics;                  // [B,S,3,4] world-to-camera [R|t] from pose_enc
+  at::Tensor intrinsics;                  // [B,S,3,3] pixels, from pose_enc and H x W
+  at::Tensor aggregated_tokens_last;      // [B,S,P,2C] last [frame|global] concatenation
+};
+
+struct VggtForwardOptions {
+  bool camera = true;
+  bool depth = true;
+  bool points = true;
+  int64_t camera_iterations = CameraHead::kDefaultIterations;
+};
+
+class Vggt : public torch::nn::Module {
+ public:
+  // Builds the network for a valid `config` (COLON3R_CHECKs Validate()) with parameters
+  // allocated by `options` (float32 CPU by default; the meta device gives shapes only) and
+  // UNINITIALISED: call ResetParameters(seed) or load weights (checkpoint.hpp).
+  explicit Vggt(const VggtConfig& config, const at::TensorOptions& options = {});
+
+  // Deterministic random initialisation (PyTorch defaults, DINO trunc-normal linears,
+  // LayerScale 1.0 / 0.01, near-zero tokens) for training from scratch.
+  void ResetParameters(uint64_t seed);
+
+  // images: [B,S,3,H,W] or [S,3,H,W] (B = 1), RGB in [0,1], floating (converted to the
+  // parameters' dtype and device), H and W multiples of patch_size, S >= 1.
+  // InvalidArgument names the violated constraint; c10::Error becomes Internal.
+  Result<VggtOutput> Forward(const at::Tensor& images, const VggtForwardOptions& options = {});
+
+  const VggtConfig& config() const { return config_; }
+  Aggregator& aggregator() const { return *aggregator_; }
+  CameraHead& camera_head() const { return *camera_head_; }
+  DptHead& depth_head() const { return *depth_head_; }
+  DptHead& point_head() const { return *point_head_; }
+  at::ScalarType dtype() const;
+
+  // Checkpoint tensors that the port does not use (track_head.*), unchanged (file dtype).
+  const std::map<std::string, at::Tensor>& kept_tensors() const { return kept_tensors_; }
+  void set_kept_tensors(std::map<std::string, at::Tensor> tensors) {
+    kept_tensors_ = std::move(tensors);
+  }
+
+ private:
+  VggtConfig config_;
+  std::shared_ptr<Aggregator> aggregator_;
+  std::shared_ptr<CameraHead> camera_head_;
+  std::shared_ptr<DptHead> depth_head_;
+  std::shared_ptr<DptHead> point_head_;
+  std::map<std::string, at::Tensor> kept_tensors_;
+};
+
+// A validated config -> a randomly initialised float32 CPU model (seeded).
+Result<std::shared_ptr<Vggt>> CreateVggt(const VggtConfig& config, uint64_t seed);
+
+}  // namespace colon3r::model

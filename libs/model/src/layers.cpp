@@ -1,0 +1,227 @@
+#include "colon3r/model/layers.hpp"
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include <cmath>
+
+#include "colon3r/core/check.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
+
+namespace colon3r::model {
+namespace {
+
+// PyTorch's kaiming_uniform_(a = sqrt(5)) bound for a weight with `fan_in`: 1/sqrt(fan_in);
+// the bias uses the same bound.
+void UniformFanIn(at::Tensor& t, int64_t fan_in, at::Generator& generator) {
+  const double bound = fan_in > 0 ? 1.0 / std::sqrt(static_cast<double>(fan_in)) : 0.0;
+  t.uniform_(-bound, bound, generator);
+}
+
+}  // namespace
+
+void ResetAllParameters(torch::nn::Module& root, uint64_t seed) {
+  at::Generator generator = at::make_generator<at::CPUGeneratorImpl>(seed);
+  at::NoGradGuard no_grad;
+  for (const auto& module : root.modules(/*include_self=*/true)) {
+    if (auto* initializable = dynamic_cast<Initializable*>(module.get())) {
+      initializable->ResetParameters(generator);
+    }
+  }
+}
+
+std::shared_ptr<torch::nn::Module> RegisterContainer(torch::nn::Module& parent,
+                                                     const std::string& name) {
+  return parent.register_module(name, std::make_shared<torch::nn::Module>("Container"));
+}
+
+Linear::Linear(int64_t in_features, int64_t out_features, bool bias,
+               const at::TensorOptions& options, LinearInit init)
+    : torch::nn::Module("Linear"), init_(init) {
+  weight_ = register_parameter("weight", at::empty({out_features, in_features}, options));
+  if (bias) bias_ = register_parameter("bias", at::empty({out_features}, options));
+}
+
+at::Tensor Linear::Forward(const at::Tensor& x) const { return at::linear(x, weight_, bias_); }
+
+void Linear::ResetParameters(at::Generator& generator) {
+  if (init_ == LinearInit::kTruncNormal) {
+    weight_.normal_(0.0, 0.02, generator).clamp_(-2.0, 2.0);
+    if (bias_.defined()) bias_.zero_();
+  } else {
+    UniformFanIn(weight_, weight_.size(1), generator);
+    if (bias_.defined()) UniformFanIn(bias_, weight_.size(1), generator);
+  }
+}
+
+LayerNorm::LayerNorm(int64_t dim, double eps, bool affine, const at::TensorOptions& options)
+    : torch::nn::Module("LayerNorm"), dim_(dim), eps_(eps) {
+  if (affine) {
+    weight_ = register_parameter("weight", at::empty({dim}, options));
+    bias_ = register_parameter("bias", at::empty({dim}, options));
+  }
+}
+
+at::Tensor LayerNorm::Forward(const at::Tensor& x) const {
+  return at::layer_norm(x, {dim_}, weight_, bias_, eps_);
+}
+
+void LayerNorm::ResetParameters(at::Generator& /*generator*/) {
+  if (weight_.defined()) weight_.fill_(1.0);
+  if (bias_.defined()) bias_.zero_();
+}
+
+LayerScale::LayerScale(int64_t dim, double init_value, const at::TensorOptions& options)
+    : torch::nn::Module("LayerScale"), init_value_(init_value) {
+  gamma_ = register_parameter("gamma", at::empty({dim}, options));
+}
+
+void LayerScale::ResetParameters(at::Generator& /*generator*/) { gamma_.fill_(init_value_); }
+
+Conv2d::Conv2d(int64_t in_channels, int64_t out_channels, int64_t kernel, int64_t stride,
+               int64_t padding, bool bias, const at::TensorOptions& options)
+    : torch::nn::Module("Conv2d"), stride_(stride), padding_(padding) {
+  weight_ =
+      register_parameter("weight", at::empty({out_channels, in_channels, kernel, kernel}, options));
+  if (bias) bias_ = register_parameter("bias", at::empty({out_channels}, options));
+}
+
+at::Tensor Conv2d::Forward(const at::Tensor& x) const {
+  return at::conv2d(x, weight_, bias_, {stride_, stride_}, {padding_, padding_});
+}
+
+void Conv2d::ResetParameters(at::Generator& generator) {
+  const int64_t fan_in = weight_.size(1) * weight_.size(2) * weight_.size(3);
+  UniformFanIn(weight_, fan_in, generator);
+  if (bias_.defined()) UniformFanIn(bias_, fan_in, generator);
+}
+
+ConvTranspose2d::ConvTranspose2d(int64_t in_channels, int64_t out_channels, int64_t kernel,
+                                 int64_t stride, const at::TensorOptions& options)
+    : torch::nn::Module("ConvTranspose2d"), stride_(stride) {
+  weight_ =
+      register_parameter("weight", at::empty({in_channels, out_channels, kernel, kernel}, options));
+  bias_ = register_parameter("bias", at::empty({out_channels}, options));
+}
+
+at::Tensor ConvTranspose2d::Forward(const at::Tensor& x) const {
+  return at::conv_transpose2d(x, weight_, bias_, {stride_, stride_}, {0, 0});
+}
+
+void ConvTranspose2d::ResetParameters(at::Generator& generator) {
+  // PyTorch computes fan_in of a transposed convolution from weight dim 1 (its out channels).
+  const int64_t fan_in = weight_.size(1) * weight_.size(2) * weight_.size(3);
+  UniformFanIn(weight_, fan_in, generator);
+  UniformFanIn(bias_, fan_in, generator);
+}
+
+Mlp::Mlp(int64_t in_features, int64_t hidden_features, int64_t out_features,
+         const at::TensorOptions& options, LinearInit init)
+    : torch::nn::Module("Mlp") {
+  fc1_ = register_module(
+      "fc1", std::make_shared<Linear>(in_features, hidden_features, true, options, init));
+  fc2_ = register_module(
+      "fc2", std::make_shared<Linear>(hidden_features, out_features, true, options, init));
+}
+
+at::Tensor Mlp::Forward(const at::Tensor& x) const {
+  return fc2_->Forward(at::gelu(fc1_->Forward(x)));
+}
+
+Rope2D::Rope2D(at::Tensor positions, int64_t head_dim, at::ScalarType dtype, double base)
+    : positions_(std::move(positions)) {
+  COLON3R_CHECK(positions_.dim() == 3 && positions_.size(-1) == 2)
+      << "RoPE positions must be [B,N,2], got " << positions_.sizes();
+  COLON3R_CHECK(head_dim % 4 == 0) << "RoPE head dim " << head_dim << " is not a multiple of 4";
+  // Mirrors vggt/layers/rope.py operation by operation (float32 angles, then cast).
+  const int64_t dim = head_dim / 2;
+  const int64_t length = positions_.max().item<int64_t>() + 1;
+  const auto f32 = at::TensorOptions().dtype(at::kFloat).device(positions_.device());
+  const at::Tensor exponents =
+      at::arange(0, dim, 2, f32.dtype(at::kLong)).to(at::kFloat) / static_cast<double>(dim);
+  const at::Tensor inv_freq = at::reciprocal(at::pow(base, exponents));
+  const at::Tensor steps = at::arange(length, f32);
+  at::Tensor angles = at::mul(steps.unsqueeze(1), inv_freq.unsqueeze(0)).to(dtype);
+  angles = at::cat({angles, angles}, -1);
+  cos_ = angles.cos();
+  sin_ = angles.sin();
+}
+
+at::Tensor Rope2D::Apply(const at::Tensor& t) const {
+  const auto halves = t.chunk(2, -1);
+  auto rotate_1d = [&](const at::Tensor& x, const at::Tensor& pos) {
+    const at::Tensor cos = at::embedding(cos_, pos).unsqueeze(1);
+    const at::Tensor sin = at::embedding(sin_, pos).unsqueeze(1);
+    const int64_t half = x.size(-1) / 2;
+    const at::Tensor rotated = at::cat({-x.slice(-1, half, x.size(-1)), x.slice(-1, 0, half)}, -1);
+    return x * cos + rotated * sin;
+  };
+  return at::cat({rotate_1d(halves[0], positions_.select(-1, 0)),
+                  rotate_1d(halves[1], positions_.select(-1, 1))},
+                 -1);
+}
+
+Attention::Attention(int64_t dim, int64_t num_heads, bool qk_norm, const at::TensorOptions& options,
+                     LinearInit init)
+    : torch::nn::Module("Attention"), num_heads_(num_heads) {
+  COLON3R_CHECK(dim % num_heads == 0) << "attention dim " << dim << " heads " << num_heads;
+  const int64_t head_dim = dim / num_heads;
+  qkv_ = register_module("qkv", std::make_shared<Linear>(dim, 3 * dim, true, options, init));
+  if (qk_norm) {
+    q_norm_ = register_module("q_norm", std::make_shared<LayerNorm>(head_dim, 1e-5, true, options));
+    k_norm_ = register_module("k_norm", std::make_shared<LayerNorm>(head_dim, 1e-5, true, options));
+  }
+  proj_ = register_module("proj", std::make_shared<Linear>(dim, dim, true, options, init));
+}
+
+at::Tensor Attention::Forward(const at::Tensor& x, const Rope2D* rope) const {
+  const int64_t batch = x.size(0);
+  const int64_t tokens = x.size(1);
+  const int64_t dim = x.size(2);
+  const at::Tensor qkv = qkv_->Forward(x)
+                             .reshape({batch, tokens, 3, num_heads_, dim / num_heads_})
+                             .permute({2, 0, 3, 1, 4});
+  at::Tensor q = qkv[0];
+  at::Tensor k = qkv[1];
+  const at::Tensor v = qkv[2];
+  if (q_norm_) {
+    q = q_norm_->Forward(q);
+    k = k_norm_->Forward(k);
+  }
+  if (rope != nullptr) {
+    q = rope->Apply(q);
+    k = rope->Apply(k);
+  }
+  const at::Tensor out = ScaledDotProductAttention(q, k, v);
+  return proj_->Forward(out.transpose(1, 2).reshape({batch, tokens, dim}));
+}
+
+Block::Block(const BlockOptions& o, const at::TensorOptions& options) : torch::nn::Module("Block") {
+  norm1_ = register_module("norm1", std::make_shared<LayerNorm>(o.dim, o.norm_eps, true, options));
+  attn_ = register_module(
+      "attn", std::make_shared<Attention>(o.dim, o.num_heads, o.qk_norm, options, o.linear_init));
+  ls1_ = register_module("ls1", std::make_shared<LayerScale>(o.dim, o.layer_scale, options));
+  norm2_ = register_module("norm2", std::make_shared<LayerNorm>(o.dim, o.norm_eps, true, options));
+  mlp_ = register_module(
+      "mlp", std::make_shared<Mlp>(o.dim, o.dim * o.mlp_ratio, o.dim, options, o.linear_init));
+  ls2_ = register_module("ls2", std::make_shared<LayerScale>(o.dim, o.layer_scale, options));
+}
+
+at::Tensor Block::Forward(const at::Tensor& x, const Rope2D* rope) const {
+  at::Tensor y = x + ls1_->Forward(attn_->Forward(norm1_->Forward(x), rope));
+  return y + ls2_->Forward(mlp_->Forward(norm2_->Forward(y)));
+}
+
+std::vector<std::shared_ptr<Block>> RegisterBlocks(torch::nn::Module& parent,
+                                                   const std::string& name, int64_t count,
+                                                   const BlockOptions& block_options,
+                                                   const at::TensorOptions& options) {
+  auto container = RegisterContainer(parent, name);
+  std::vector<std::shared_ptr<Block>> blocks;
+  for (int64_t i = 0; i < count; ++i) {
+    blocks.push_back(container->register_module(std::to_string(i),
+                                                std::make_shared<Block>(block_options, options)));
+  }
+  return blocks;
+}
+
+}  // namespace colon3r::model

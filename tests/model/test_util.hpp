@@ -1,0 +1,27 @@
+// Shared helpers of the model tests: fixture paths and relative errors.
+#pragma once
+
+#include <ATen/ATen.h>
+
+#include <string>
+
+#include "colon3r/testing/paths.hpp"
+
+namespace colon3r::model::test_util {
+
+inline std::string FixtureDir() { return colon3r::testing::SharedDir() + "/fixtures/vggt-tiny"; }
+inline std::string TinyWeightsPath() { return FixtureDir() + "/tiny_weights.safetensors"; }
+inline std::string TinyCasePath(const std::string& name) {
+  return FixtureDir() + "/tiny_case_" + name + ".safetensors";
+}
+
+// max |a - b| / max |reference|, computed in float64.
+inline double MaxRelativeError(const at::Tensor& actual, const at::Tensor& reference) {
+  const at::Tensor a = actual.detach().to(at::kDouble);
+  const at::Tensor r = reference.detach().to(at::kDouble);
+  const double scale = r.abs().max().item<double>();
+  const double diff = (a - r).abs().max().item<double>();
+  return scale > 0 ? diff / scale : diff;
+}
+
+}  // namespace colon3r::model::test_util

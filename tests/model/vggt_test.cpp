@@ -1,0 +1,93 @@
+#include "colon3r/model/vggt.hpp"
+
+#include <ATen/ATen.h>
+
+#include <vector>
+
+#include "colon3r/core/check.hpp"
+#include "colon3r/model/checkpoint.hpp"
+#include "colon3r/testing/status_matchers.hpp"
+#include "test_util.hpp"
+
+namespace colon3r::model {
+namespace {
+
+using ::colon3r::testing::StatusIs;
+using test_util::MaxRelativeError;
+using ::testing::HasSubstr;
+
+std::shared_ptr<Vggt> TinyFloat64Model() {
+  auto model = LoadVggt(test_util::TinyWeightsPath(), at::kDouble);
+  COLON3R_CHECK(model.ok()) << model.status();
+  return *model;
+}
+
+TEST(Vggt, BatchedSequencesMatchSeparateRuns) {
+  auto model = TinyFloat64Model();
+  at::NoGradGuard no_grad;
+  at::manual_seed(2);
+  const at::Tensor images = at::rand({2, 3, 3, 42, 56}, at::kDouble);
+  ASSERT_OK_AND_ASSIGN(VggtOutput batched, model->Forward(images));
+  for (int64_t b = 0; b < 2; ++b) {
+    // A 4-D input is one sequence.
+    ASSERT_OK_AND_ASSIGN(VggtOutput single, model->Forward(images[b]));
+    EXPECT_LE(MaxRelativeError(batched.depth[b], single.depth[0]), 1e-12);
+    EXPECT_LE(MaxRelativeError(batched.world_points[b], single.world_points[0]), 1e-12);
+    EXPECT_LE(MaxRelativeError(batched.pose_enc[b], single.pose_enc[0]), 1e-12);
+    EXPECT_LE(MaxRelativeError(batched.extrinsics[b], single.extrinsics[0]), 1e-12);
+  }
+}
+
+TEST(Vggt, DptHeadChunksOfEightFramesEqualOnePass) {
+  auto model = TinyFloat64Model();
+  at::NoGradGuard no_grad;
+  at::manual_seed(4);
+  const int64_t frames = 10;  // > DptHead::kFramesChunkSize
+  const at::Tensor images = at::rand({1, frames, 3, 28, 42}, at::kDouble);
+  const AggregatorOutput aggregated = model->aggregator().Forward(images);
+  const DptOutput all = model->depth_head().Forward(aggregated.layers, 28, 42, 5);
+  std::vector<at::Tensor> first_three;
+  for (const at::Tensor& layer : aggregated.layers) first_three.push_back(layer.slice(1, 7, 10));
+  const DptOutput tail = model->depth_head().Forward(first_three, 28, 42, 5);
+  EXPECT_EQ(all.values.sizes(), (at::IntArrayRef{1, frames, 28, 42, 1}));
+  EXPECT_LE(MaxRelativeError(all.values.slice(1, 7, 10), tail.values), 1e-12);
+  EXPECT_LE(MaxRelativeError(all.confidence.slice(1, 7, 10), tail.confidence), 1e-12);
+}
+
+TEST(Vggt, ForwardRejectsImagesOutsideTheInputContract) {
+  auto model = TinyFloat64Model();
+  at::NoGradGuard no_grad;
+  EXPECT_THAT(model->Forward(at::rand({1, 2, 3, 28, 30})).status(),
+              StatusIs(StatusCode::kInvalidArgument,
+                       HasSubstr("28 x 30 must be positive multiples of the patch size 14")));
+  EXPECT_THAT(model->Forward(at::rand({1, 2, 4, 28, 28})).status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("expected 3 (RGB) channels")));
+  EXPECT_THAT(model->Forward(at::rand({3, 28, 28})).status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("[B,S,3,H,W] or [S,3,H,W]")));
+  EXPECT_THAT(model->Forward(at::zeros({1, 1, 3, 28, 28}, at::kByte)).status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("floating dtype")));
+  EXPECT_THAT(model->Forward(at::Tensor()).status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("undefined")));
+  VggtForwardOptions no_iterations;
+  no_iterations.camera_iterations = 0;
+  EXPECT_THAT(model->Forward(at::rand({1, 1, 3, 28, 28}), no_iterations).status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("camera_iterations")));
+}
+
+TEST(Vggt, SkippedHeadsLeaveTheirOutputsUndefined) {
+  auto model = TinyFloat64Model();
+  at::NoGradGuard no_grad;
+  VggtForwardOptions options;
+  options.points = false;
+  options.camera = false;
+  ASSERT_OK_AND_ASSIGN(VggtOutput out, model->Forward(at::rand({1, 2, 3, 28, 28}), options));
+  EXPECT_TRUE(out.depth.defined());
+  EXPECT_EQ(out.depth.scalar_type(), at::kDouble);  // float32 images run in the model's dtype
+  EXPECT_FALSE(out.world_points.defined());
+  EXPECT_FALSE(out.pose_enc.defined());
+  EXPECT_TRUE(out.pose_enc_list.empty());
+  EXPECT_FALSE(out.extrinsics.defined());
+}
+
+}  // namespace
+}  // namespace colon3r::model
