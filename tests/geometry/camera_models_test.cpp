@@ -1,4 +1,5 @@
 #include "colon3r/geometry/camera_models.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 #include <Eigen/LU>
 
@@ -56,7 +57,7 @@ TEST(PinholeCameras, RoundTripsPixelsAndDepthWithPerRowIntrinsics) {
   ASSERT_OK_AND_ASSIGN(PinholeCameras camera,
                        PinholeCameras::Create(TwoPinholeIntrinsics(), 640, 480));
   EXPECT_EQ(camera.Name(), "pinhole");
-  at::manual_seed(11);
+  colon3r::ManualSeedCpu(11);
   const at::Tensor pixels =
       at::rand({3, 50, 2}, at::kDouble) * at::tensor({639.0, 479.0}, at::kDouble);
   const at::Tensor depth = 0.5 + 10.0 * at::rand({3, 50}, at::kDouble);
@@ -162,7 +163,7 @@ TEST(ScaramuzzaCamera, RoundTripsPixelsAllOverTheC3vdImageInBothStretchConventio
     ASSERT_OK_AND_ASSIGN(ScaramuzzaCamera camera, ScaramuzzaCamera::Create(p));
     const at::Tensor pixels = StridedPixels(p.width, p.height, 5);
     const int64_t m = pixels.size(1);
-    at::manual_seed(5);
+    colon3r::ManualSeedCpu(5);
     at::Tensor depth = 0.5 + 20.0 * at::rand({1, m}, at::kDouble);
     auto pixel_data = pixels.accessor<double, 3>();
     int backward_rays = 0;
@@ -247,7 +248,7 @@ TEST(ScaramuzzaCamera, ProjectsTheOpticalAxisToTheCentreAndRejectsTheRearAxis) {
 TEST(ScaramuzzaCamera, Float32AgreesWithFloat64) {
   ASSERT_OK_AND_ASSIGN(ScaramuzzaCamera camera,
                        ScaramuzzaCamera::Create(ScaramuzzaParams::C3vdV1()));
-  at::manual_seed(8);
+  colon3r::ManualSeedCpu(8);
   const at::Tensor pixels = StridedPixels(1350, 1080, 37);
   const at::Tensor depth = 1.0 + at::rand({1, pixels.size(1)}, at::kDouble);
   const at::Tensor points = camera.Unproject(pixels, depth, at::Tensor());

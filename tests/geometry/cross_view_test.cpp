@@ -1,4 +1,5 @@
 #include "colon3r/geometry/cross_view.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 #include <Eigen/Geometry>
 
@@ -296,7 +297,7 @@ TEST(TransferAllPairs, PointsBehindTheTargetCameraAreInvalid) {
 // ---- Differentiability ------------------------------------------------------------------------
 
 TEST(SampleBilinear, UsesAlignCornersPixelCentresAndZeroPadding) {
-  at::manual_seed(4);
+  colon3r::ManualSeedCpu(4);
   const at::Tensor maps = at::rand({2, 4, 5}, at::kDouble);
   const at::Tensor pixels =
       at::tensor({2.0, 1.0, 2.5, 1.5, 4.0, 3.0, -3.0, 1.0, kNaN, 1.0, 0.25, 2.0}, at::kDouble)
@@ -319,7 +320,7 @@ TEST(SampleBilinear, UsesAlignCornersPixelCentresAndZeroPadding) {
 
 // d(sum w * sample)/d maps and d/d pixels against central finite differences (tolerance 1e-7).
 TEST(SampleBilinear, GradientFlowsToTheMapAndPixelsAsFiniteDifferencesPredict) {
-  at::manual_seed(9);
+  colon3r::ManualSeedCpu(9);
   const at::Tensor maps0 = at::rand({2, 5, 6}, at::kDouble);
   const at::Tensor pixels0 =
       at::rand({2, 7, 2}, at::kDouble) * at::tensor({4.6, 3.6}, at::kDouble) + 0.2;

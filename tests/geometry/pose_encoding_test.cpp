@@ -1,4 +1,5 @@
 #include "colon3r/geometry/pose_encoding.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 #include <cmath>
 #include <vector>
@@ -15,7 +16,7 @@ double MaxAbs(const at::Tensor& t) { return t.abs().max().item<double>(); }
 // Unit quaternions (x, y, z, w) [58,4]: 41 random ones (fixed seed) plus identity, exact and
 // near 180-degree rotations about coordinate and oblique axes.
 at::Tensor TestQuaternions() {
-  at::manual_seed(2024);
+  colon3r::ManualSeedCpu(2024);
   std::vector<at::Tensor> rows = {at::randn({41, 4}, at::kDouble)};
   auto axis_angle = [](double angle, double x, double y, double z) {
     const double n = std::sqrt(x * x + y * y + z * z), s = std::sin(angle / 2) / n;
@@ -73,7 +74,7 @@ struct Cameras {
 Cameras TestCameras(int64_t height, int64_t width) {
   const at::Tensor q = TestQuaternions();
   const int64_t n = q.size(0);
-  at::manual_seed(17);
+  colon3r::ManualSeedCpu(17);
   const at::Tensor t = at::randn({n, 3}, at::kDouble) * 2.0;
   const at::Tensor fx = 200.0 + 600.0 * at::rand({n}, at::kDouble);
   const at::Tensor fy = 200.0 + 600.0 * at::rand({n}, at::kDouble);
@@ -101,7 +102,7 @@ TEST(PoseEncoding, DecodeOfEncodeReturnsTheCameras) {
 
 TEST(PoseEncoding, EncodeOfDecodeReturnsTheEncoding) {
   const int64_t height = 518, width = 518;
-  at::manual_seed(3);
+  colon3r::ManualSeedCpu(3);
   const at::Tensor q = Standardised(TestQuaternions());
   const int64_t n = q.size(0);
   const at::Tensor fov = 0.3 + 2.2 * at::rand({n, 2}, at::kDouble);

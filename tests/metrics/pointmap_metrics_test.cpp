@@ -1,4 +1,5 @@
 #include "colon3r/metrics/pointmap_metrics.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -46,7 +47,7 @@ TEST(PointmapMetrics, MatchesHandComputedValues) {
 }
 
 TEST(PointmapMetrics, InvariantToTheScaleOfEitherPointmap) {
-  at::manual_seed(7);
+  colon3r::ManualSeedCpu(7);
   const at::Tensor gt = at::randn({3, 4, 5, 3}, at::kDouble) + 2.0;
   const at::Tensor pred = gt + 0.3 * at::randn({3, 4, 5, 3}, at::kDouble);
   const at::Tensor valid = at::rand({3, 4, 5}, at::kDouble) > 0.2;

@@ -1,4 +1,5 @@
 #include "colon3r/model/checkpoint.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 #include <ATen/ATen.h>
 
@@ -162,7 +163,7 @@ TEST(VggtCheckpoint, AcceptsBfloat16AndFloat16Files) {
 TEST(VggtCheckpoint, KeepsTrackHeadTensorsAsideAndSavesThemBack) {
   TempDir dir;
   Weights w = ReadFixtureWeights();
-  at::manual_seed(5);
+  colon3r::ManualSeedCpu(5);
   const at::Tensor query_ref = at::randn({1, 2, 388}).to(at::kBFloat16);
   const at::Tensor fmap_norm = at::randn({128});
   w.tensors.emplace_back("track_head.tracker.query_ref_token", query_ref);

@@ -1,4 +1,5 @@
 #include "colon3r/model/pose_encoding.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
@@ -20,7 +21,7 @@ TEST(PoseEncoding, UnnormalisedQuaternionGivesTheSameProperRotation) {
   EXPECT_TRUE(at::allclose(r[0], expected, 0, 1e-15));
   EXPECT_TRUE(at::allclose(r[1], expected, 0, 1e-15));
 
-  at::manual_seed(1);
+  colon3r::ManualSeedCpu(1);
   const at::Tensor random = at::randn({5, 4}, at::kDouble) * 7;
   const at::Tensor rr = QuaternionToRotation(random);
   const at::Tensor eye = at::eye(3, at::kDouble).expand({5, 3, 3});

@@ -1,4 +1,5 @@
 #include "colon3r/model/vggt_config.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 #include <ATen/ATen.h>
 
@@ -200,7 +201,7 @@ TEST(VggtConfig, SmallModelIsDeterministicBySeedAndTrainsEveryHead) {
   EXPECT_LT(parameters, 5000000);
 
   // One training step's worth of gradients on 2 frames of 56x70.
-  at::manual_seed(3);
+  colon3r::ManualSeedCpu(3);
   const at::Tensor images = at::rand({1, 2, 3, 56, 70});
   ASSERT_OK_AND_ASSIGN(VggtOutput out, a->Forward(images));
   EXPECT_EQ(out.depth.sizes(), (at::IntArrayRef{1, 2, 56, 70, 1}));

@@ -1,4 +1,5 @@
 #include "colon3r/model/vggt.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 #include <ATen/ATen.h>
 
@@ -25,7 +26,7 @@ std::shared_ptr<Vggt> TinyFloat64Model() {
 TEST(Vggt, BatchedSequencesMatchSeparateRuns) {
   auto model = TinyFloat64Model();
   at::NoGradGuard no_grad;
-  at::manual_seed(2);
+  colon3r::ManualSeedCpu(2);
   const at::Tensor images = at::rand({2, 3, 3, 42, 56}, at::kDouble);
   ASSERT_OK_AND_ASSIGN(VggtOutput batched, model->Forward(images));
   for (int64_t b = 0; b < 2; ++b) {
@@ -41,7 +42,7 @@ TEST(Vggt, BatchedSequencesMatchSeparateRuns) {
 TEST(Vggt, DptHeadChunksOfEightFramesEqualOnePass) {
   auto model = TinyFloat64Model();
   at::NoGradGuard no_grad;
-  at::manual_seed(4);
+  colon3r::ManualSeedCpu(4);
   const int64_t frames = 10;  // > DptHead::kFramesChunkSize
   const at::Tensor images = at::rand({1, frames, 3, 28, 42}, at::kDouble);
   const AggregatorOutput aggregated = model->aggregator().Forward(images);

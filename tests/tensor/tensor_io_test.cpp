@@ -14,7 +14,7 @@ using ::testing::HasSubstr;
 
 TEST(TensorIo, RoundTripsAtTensorsOfEveryDtype) {
   TempDir dir;
-  at::manual_seed(3);
+  colon3r::ManualSeedCpu(3);
   const at::Tensor base = at::randn({3, 4, 5}, at::kDouble);
   std::vector<std::pair<std::string, at::Tensor>> tensors;
   for (at::ScalarType type : {at::kDouble, at::kFloat, at::kHalf, at::kBFloat16}) {

@@ -3,6 +3,7 @@
 // (ray-cylinder intersection gives exact depth), written as gt.safetensors, and a prediction with
 // a known scale error, depth noise and pose drift written as pred.safetensors.
 #include <ATen/ATen.h>
+#include "colon3r/tensor/torch_compat.hpp"
 
 #include <cmath>
 #include <cstdio>
@@ -79,7 +80,7 @@ Status RunExampleWindow(const Flags& flags) {
   std::error_code ec;
   std::filesystem::create_directories(out, ec);
   if (ec) return IoError(out + ": cannot create directory: " + ec.message());
-  at::manual_seed(static_cast<uint64_t>(seed));
+  colon3r::ManualSeedCpu(static_cast<uint64_t>(seed));
   const int64_t height = 48, width = 64;
   std::vector<at::Tensor> rotations, centres, drifted_rotations, drifted_centres;
   for (int64_t s = 0; s < frames; ++s) {

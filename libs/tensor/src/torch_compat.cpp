@@ -1,6 +1,9 @@
 #include "colon3r/tensor/torch_compat.hpp"
 
+#include <ATen/CPUGeneratorImpl.h>
 #include <ATen/Context.h>
+
+#include <mutex>
 
 #include <cmath>
 
@@ -9,6 +12,12 @@ namespace colon3r {
 std::string TorchVersionString() {
   return std::to_string(TORCH_VERSION_MAJOR) + "." + std::to_string(TORCH_VERSION_MINOR) + "." +
          std::to_string(TORCH_VERSION_PATCH);
+}
+
+void ManualSeedCpu(uint64_t seed) {
+  at::Generator generator = at::detail::getDefaultCPUGenerator();
+  std::lock_guard<std::mutex> lock(generator.mutex());
+  generator.set_current_seed(seed);
 }
 
 bool CudaAvailable() { return at::hasCUDA(); }

@@ -16,6 +16,10 @@ namespace colon3r {
 // "1.13.1" / "2.11.0".
 std::string TorchVersionString();
 
+// Seeds LibTorch's default CPU generator only. at::manual_seed also seeds every CUDA device,
+// which initialises CUDA in processes that never use it (tests, CPU tools).
+void ManualSeedCpu(uint64_t seed);
+
 // True when this build links CUDA-enabled LibTorch and a CUDA device is visible.
 bool CudaAvailable();
 
