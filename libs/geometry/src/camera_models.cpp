@@ -60,7 +60,7 @@ Result<PinholeCameras> PinholeCameras::Create(at::Tensor intrinsics, int64_t wid
     return InvalidArgumentError("image size: expected width > 0 and height > 0, got " +
                                 std::to_string(width) + "x" + std::to_string(height));
   }
-  at::NoGradGuard no_grad;
+  c10::NoGradGuard no_grad;
   const at::Tensor fx = intrinsics.select(1, 0).select(1, 0);
   const at::Tensor fy = intrinsics.select(1, 1).select(1, 1);
   for (const auto& [name, f] : {std::pair<const char*, at::Tensor>{"fx", fx}, {"fy", fy}}) {
@@ -221,7 +221,7 @@ Projection ScaramuzzaCamera::Project(const at::Tensor& points, const at::Tensor&
   // (ScaramuzzaMaxRadius), so G(rho_cap) < 0 brackets exactly the smallest positive root.
   at::Tensor rho, converged, bracketed;
   {
-    at::NoGradGuard no_grad;
+    c10::NoGradGuard no_grad;
     const at::Tensor rd = r.detach(), zd = z.detach();
     auto g = [&](const at::Tensor& t) { return rd * PolyZ(p, t) - zd * t; };
     const at::Tensor cap = at::full_like(rd, rho_cap);

@@ -109,7 +109,7 @@ at::Tensor SampleBilinear(const at::Tensor& maps, const at::Tensor& pixels) {
 at::Tensor SpecularMask(const at::Tensor& images, double luminance, double saturation) {
   COLON3R_CHECK(images.defined() && images.dim() == 4 && images.size(1) == 3)
       << "images: expected [S,3,H,W], got " << ShapeString(images);
-  at::NoGradGuard no_grad;
+  c10::NoGradGuard no_grad;
   const at::Tensor y =
       0.299 * images.select(1, 0) + 0.587 * images.select(1, 1) + 0.114 * images.select(1, 2);
   const at::Tensor hi = std::get<0>(images.max(1));
@@ -127,7 +127,7 @@ at::Tensor CrossViewMask(const CrossViewTransfer& transfer, const at::Tensor& sa
                 sampled_target_depth.sizes() == transfer.valid.sizes())
       << "sampled_target_depth: expected " << ShapeString(transfer.valid) << ", got "
       << ShapeString(sampled_target_depth);
-  at::NoGradGuard no_grad;
+  c10::NoGradGuard no_grad;
   const int64_t p = transfer.valid.size(0), h = transfer.valid.size(1), w = transfer.valid.size(2);
   const at::Tensor dj = sampled_target_depth.detach();
   const at::Tensor occluded = transfer.depth.detach() > options.occlusion_ratio * dj;
