@@ -63,8 +63,9 @@ Status CheckAgainstFile(const ShapeMap& expected, const SafetensorsFile& file,
         ListKeys(unexpected_lora) + "], " + std::to_string(missing_lora.size()) +
         " LoRA key(s) only in " + expected_name + " [" + ListKeys(missing_lora) +
         "] (apply the checkpoint's LoraOptions with ApplyLora before loading, or load it with "
-        "LoadCheckpoint; " + std::to_string(missing.size()) + " missing and " +
-        std::to_string(unexpected.size()) + " unexpected key(s) in all)");
+        "LoadCheckpoint; " +
+        std::to_string(missing.size()) + " missing and " + std::to_string(unexpected.size()) +
+        " unexpected key(s) in all)");
   }
   if (!missing.empty() || !unexpected.empty()) {
     return InvalidArgumentError(file.path() + ": state dict does not match " + expected_name +
