@@ -1,5 +1,7 @@
 #include "colon3r/geometry/camera_models.hpp"
 
+#include <c10/core/GradMode.h>
+
 #include <Eigen/Core>
 #include <Eigen/LU>
 

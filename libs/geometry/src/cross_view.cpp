@@ -1,5 +1,7 @@
 #include "colon3r/geometry/cross_view.hpp"
 
+#include <c10/core/GradMode.h>
+
 #include <vector>
 
 #include "colon3r/core/check.hpp"

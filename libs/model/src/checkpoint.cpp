@@ -1,5 +1,7 @@
 #include "colon3r/model/checkpoint.hpp"
 
+#include <c10/core/GradMode.h>
+
 #include <c10/util/Exception.h>
 
 #include <algorithm>

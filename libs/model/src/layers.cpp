@@ -1,5 +1,7 @@
 #include "colon3r/model/layers.hpp"
 
+#include <c10/core/GradMode.h>
+
 #include <ATen/CPUGeneratorImpl.h>
 
 #include <cmath>
