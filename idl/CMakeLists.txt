@@ -1,5 +1,6 @@
 # Protobuf schemas (configuration now; DDS *.idl types join with the transport library).
-set(_protos ${CMAKE_CURRENT_SOURCE_DIR}/colon3r_config.proto)
+set(_protos ${CMAKE_CURRENT_SOURCE_DIR}/colon3r_config.proto
+            ${CMAKE_CURRENT_SOURCE_DIR}/checkpoint_manifest.proto)
 set(_gen_dir ${CMAKE_CURRENT_BINARY_DIR}/colon3r/idl)
 file(MAKE_DIRECTORY ${_gen_dir})
 set(_srcs)
@@ -12,6 +13,9 @@ foreach(_proto ${_protos})
     DEPENDS ${_proto} protobuf::protoc
     COMMENT "protoc ${_name}.proto")
 endforeach()
+# checkpoint_manifest.proto imports LoraConfig from colon3r_config.proto.
+add_custom_command(OUTPUT ${_gen_dir}/checkpoint_manifest.pb.cc APPEND
+                   DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/colon3r_config.proto)
 add_library(colon3r_idl_proto STATIC ${_srcs})
 add_library(colon3r::idl_proto ALIAS colon3r_idl_proto)
 # Generated code is included as "colon3r/idl/<name>.pb.h".

@@ -1,6 +1,7 @@
 // Parity of the LibTorch port with the official VGGT code on the tiny fixture
 // (shared/fixtures/vggt-tiny/README.md): both cases, float64 and float32, every output key.
 #include <ATen/ATen.h>
+#include <c10/core/GradMode.h>
 
 #include <cstdio>
 #include <map>
@@ -51,7 +52,7 @@ TEST_P(VggtParity, EveryOutputMatchesTheOfficialImplementation) {
   ASSERT_OK_AND_ASSIGN(auto reference, ReadSafetensorsFile(TinyCasePath(param.name)));
   const at::Tensor images = reference.at("images").to(param.dtype);
 
-  at::NoGradGuard no_grad;
+  c10::NoGradGuard no_grad;
   ASSERT_OK_AND_ASSIGN(VggtOutput out, model->Forward(images));
   ASSERT_EQ(out.pose_enc_list.size(), 4u);
 

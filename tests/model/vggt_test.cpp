@@ -2,6 +2,7 @@
 #include "colon3r/tensor/torch_compat.hpp"
 
 #include <ATen/ATen.h>
+#include <c10/core/GradMode.h>
 
 #include <vector>
 
@@ -25,7 +26,7 @@ std::shared_ptr<Vggt> TinyFloat64Model() {
 
 TEST(Vggt, BatchedSequencesMatchSeparateRuns) {
   auto model = TinyFloat64Model();
-  at::NoGradGuard no_grad;
+  c10::NoGradGuard no_grad;
   colon3r::ManualSeedCpu(2);
   const at::Tensor images = at::rand({2, 3, 3, 42, 56}, at::kDouble);
   ASSERT_OK_AND_ASSIGN(VggtOutput batched, model->Forward(images));
@@ -41,7 +42,7 @@ TEST(Vggt, BatchedSequencesMatchSeparateRuns) {
 
 TEST(Vggt, DptHeadChunksOfEightFramesEqualOnePass) {
   auto model = TinyFloat64Model();
-  at::NoGradGuard no_grad;
+  c10::NoGradGuard no_grad;
   colon3r::ManualSeedCpu(4);
   const int64_t frames = 10;  // > DptHead::kFramesChunkSize
   const at::Tensor images = at::rand({1, frames, 3, 28, 42}, at::kDouble);
@@ -57,7 +58,7 @@ TEST(Vggt, DptHeadChunksOfEightFramesEqualOnePass) {
 
 TEST(Vggt, ForwardRejectsImagesOutsideTheInputContract) {
   auto model = TinyFloat64Model();
-  at::NoGradGuard no_grad;
+  c10::NoGradGuard no_grad;
   EXPECT_THAT(model->Forward(at::rand({1, 2, 3, 28, 30})).status(),
               StatusIs(StatusCode::kInvalidArgument,
                        HasSubstr("28 x 30 must be positive multiples of the patch size 14")));
@@ -77,7 +78,7 @@ TEST(Vggt, ForwardRejectsImagesOutsideTheInputContract) {
 
 TEST(Vggt, SkippedHeadsLeaveTheirOutputsUndefined) {
   auto model = TinyFloat64Model();
-  at::NoGradGuard no_grad;
+  c10::NoGradGuard no_grad;
   VggtForwardOptions options;
   options.points = false;
   options.camera = false;

@@ -8,6 +8,7 @@
 #include <map>
 #include <set>
 
+#include "colon3r/model/lora.hpp"
 #include "colon3r/tensor/tensor_io.hpp"
 
 namespace colon3r::model {
@@ -23,6 +24,14 @@ std::string ListKeys(const std::vector<std::string>& keys) {
   std::string out;
   for (size_t i = 0; i < keys.size() && i < kListedKeys; ++i) out += (i ? ", " : "") + keys[i];
   if (keys.size() > kListedKeys) out += ", ...";
+  return out;
+}
+
+std::vector<std::string> LoraKeys(const std::vector<std::string>& keys) {
+  std::vector<std::string> out;
+  for (const std::string& key : keys) {
+    if (IsLoraKey(key)) out.push_back(key);
+  }
   return out;
 }
 
@@ -46,6 +55,19 @@ Status CheckAgainstFile(const ShapeMap& expected, const SafetensorsFile& file,
   std::sort(names.begin(), names.end());
   for (const std::string& name : names) {
     if (!expected.count(name) && !IsKept(name)) unexpected.push_back(name);
+  }
+  const std::vector<std::string> missing_lora = LoraKeys(missing);
+  const std::vector<std::string> unexpected_lora = LoraKeys(unexpected);
+  if (!missing_lora.empty() || !unexpected_lora.empty()) {
+    return InvalidArgumentError(
+        file.path() + ": LoRA adapters do not match " + expected_name + ": " +
+        std::to_string(unexpected_lora.size()) + " LoRA key(s) only in the file [" +
+        ListKeys(unexpected_lora) + "], " + std::to_string(missing_lora.size()) +
+        " LoRA key(s) only in " + expected_name + " [" + ListKeys(missing_lora) +
+        "] (apply the checkpoint's LoraOptions with ApplyLora before loading, or load it with "
+        "LoadCheckpoint; " +
+        std::to_string(missing.size()) + " missing and " + std::to_string(unexpected.size()) +
+        " unexpected key(s) in all)");
   }
   if (!missing.empty() || !unexpected.empty()) {
     return InvalidArgumentError(file.path() + ": state dict does not match " + expected_name +
@@ -147,7 +169,14 @@ Result<std::shared_ptr<Vggt>> LoadVggt(const std::string& path, at::ScalarType d
 }
 
 Status SaveVggtWeights(const std::string& path, const Vggt& model,
-                       std::optional<at::ScalarType> dtype) {
+                       std::optional<at::ScalarType> dtype,
+                       const std::map<std::string, std::string>& extra_metadata) {
+  if (extra_metadata.count(kConfigMetadataKey)) {
+    return InvalidArgumentError(std::string("SaveVggtWeights: extra_metadata must not contain \"") +
+                                kConfigMetadataKey + "\" (written from the model's config)");
+  }
+  std::map<std::string, std::string> metadata = extra_metadata;
+  metadata[kConfigMetadataKey] = model.config().ToJson();
   std::vector<std::pair<std::string, at::Tensor>> tensors;
   for (const auto& item : model.named_parameters(/*recurse=*/true)) {
     at::Tensor value = item.value().detach();
@@ -155,7 +184,7 @@ Status SaveVggtWeights(const std::string& path, const Vggt& model,
     tensors.emplace_back(item.key(), value);
   }
   for (const auto& [name, value] : model.kept_tensors()) tensors.emplace_back(name, value);
-  return WriteSafetensorsFile(path, tensors, {{kConfigMetadataKey, model.config().ToJson()}});
+  return WriteSafetensorsFile(path, tensors, metadata);
 }
 
 }  // namespace colon3r::model

@@ -43,7 +43,40 @@ Linear::Linear(int64_t in_features, int64_t out_features, bool bias,
   if (bias) bias_ = register_parameter("bias", at::empty({out_features}, options));
 }
 
-at::Tensor Linear::Forward(const at::Tensor& x) const { return at::linear(x, weight_, bias_); }
+at::Tensor Linear::Forward(const at::Tensor& x) const {
+  at::Tensor y = at::linear(x, weight_, bias_);
+  if (!lora_a_.defined()) return y;
+  // With B = 0 the adapter adds exact zeros, so a fresh adapter leaves outputs bit-identical.
+  const double scale = lora_alpha_ / static_cast<double>(lora_a_.size(0));
+  return y + at::linear(at::linear(x, lora_a_), lora_b_) * scale;
+}
+
+void Linear::AttachLowRankAdapter(const at::Tensor& lora_a, const at::Tensor& lora_b,
+                                  double alpha) {
+  COLON3R_CHECK(!has_low_rank_adapter()) << "Linear already has a low-rank adapter";
+  COLON3R_CHECK(lora_a.dim() == 2 && lora_b.dim() == 2 && lora_a.size(1) == in_features() &&
+                lora_b.size(0) == out_features() && lora_b.size(1) == lora_a.size(0) &&
+                lora_a.size(0) >= 1)
+      << "LoRA shapes A " << lora_a.sizes() << " B " << lora_b.sizes() << " for a Linear "
+      << in_features() << " -> " << out_features();
+  COLON3R_CHECK(lora_a.scalar_type() == weight_.scalar_type() &&
+                lora_b.scalar_type() == weight_.scalar_type() &&
+                lora_a.device() == weight_.device() && lora_b.device() == weight_.device())
+      << "LoRA tensors must have the weight's dtype and device";
+  lora_a_ = register_parameter("lora_A", lora_a);
+  lora_b_ = register_parameter("lora_B", lora_b);
+  lora_alpha_ = alpha;
+}
+
+void Linear::DetachLowRankAdapter() {
+  if (!has_low_rank_adapter()) return;
+  // torch::nn::Module has no unregister_parameter; parameters_ is its protected registry.
+  parameters_.erase("lora_A");
+  parameters_.erase("lora_B");
+  lora_a_ = at::Tensor();
+  lora_b_ = at::Tensor();
+  lora_alpha_ = 0.0;
+}
 
 void Linear::ResetParameters(at::Generator& generator) {
   if (init_ == LinearInit::kTruncNormal) {

@@ -8,6 +8,7 @@
 #include <ATen/ATen.h>
 
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -45,6 +46,10 @@ Status ValidateConfigAgainstWeights(const VggtConfig& config, const SafetensorsF
 // Loads `path` into `model` strictly (the checks of ValidateConfigAgainstWeights against the
 // model's own parameters), converting to each parameter's dtype; the track_head.* tensors
 // replace model.kept_tensors(). On a key, shape or dtype error the model is left unchanged.
+// LoRA adapters (lora.hpp) are parameters like any other: a file with `*.lora_A` / `*.lora_B`
+// keys loads only into a model with the same adapters (ApplyLora first), and a model with
+// adapters only from a file that has them; otherwise InvalidArgument "LoRA adapters do not
+// match" naming the keys on each side (first 10) and their counts.
 Status LoadVggtWeights(const std::string& path, Vggt& model);
 
 // Builds the model of the file's config (`config` when given; else the metadata config; else
@@ -52,9 +57,12 @@ Status LoadVggtWeights(const std::string& path, Vggt& model);
 Result<std::shared_ptr<Vggt>> LoadVggt(const std::string& path, at::ScalarType dtype = at::kFloat,
                                        const std::optional<VggtConfig>& config = std::nullopt);
 
-// Writes the model's parameters under their official names (converted to `dtype` when given),
-// the kept track-head tensors unchanged, and metadata {"config": config().ToJson()}.
+// Writes the model's parameters under their official names (converted to `dtype` when given;
+// LoRA adapters included as `<linear key>.lora_A/B`), the kept track-head tensors unchanged,
+// and metadata {"config": config().ToJson()} plus `extra_metadata` (InvalidArgument when it
+// contains "config"). Atomic (WriteSafetensorsFile).
 Status SaveVggtWeights(const std::string& path, const Vggt& model,
-                       std::optional<at::ScalarType> dtype = std::nullopt);
+                       std::optional<at::ScalarType> dtype = std::nullopt,
+                       const std::map<std::string, std::string>& extra_metadata = {});
 
 }  // namespace colon3r::model

@@ -40,6 +40,10 @@ enum class LinearInit {
 };
 
 // y = x W^T + b. weight [out,in], bias [out].
+//
+// Optionally with a low-rank adapter (LoRA, lora.hpp): y = x W^T + b + (alpha/r) (x A^T) B^T,
+// A = `lora_A` [r,in], B = `lora_B` [out,r], registered as parameters of this module (state-dict
+// keys `<linear key>.lora_A` / `.lora_B`). ResetParameters() leaves the adapter untouched.
 class Linear : public torch::nn::Module, public Initializable {
  public:
   Linear(int64_t in_features, int64_t out_features, bool bias, const at::TensorOptions& options,
@@ -51,10 +55,24 @@ class Linear : public torch::nn::Module, public Initializable {
   int64_t in_features() const { return weight_.size(1); }
   int64_t out_features() const { return weight_.size(0); }
 
+  // Registers lora_A [r,in] and lora_B [out,r] (dtype and device of the weight; COLON3R_CHECKed,
+  // as is the absence of an adapter) with scale alpha / r. The tensors are used, not copied.
+  void AttachLowRankAdapter(const at::Tensor& lora_a, const at::Tensor& lora_b, double alpha);
+  // Unregisters lora_A / lora_B (no-op without an adapter). The weight is not changed.
+  void DetachLowRankAdapter();
+  bool has_low_rank_adapter() const { return lora_a_.defined(); }
+  const at::Tensor& lora_a() const { return lora_a_; }  // [r,in], undefined without adapter
+  const at::Tensor& lora_b() const { return lora_b_; }  // [out,r]
+  double lora_alpha() const { return lora_alpha_; }
+  int64_t lora_rank() const { return lora_a_.defined() ? lora_a_.size(0) : 0; }
+
  private:
   at::Tensor weight_;
   at::Tensor bias_;
   LinearInit init_;
+  at::Tensor lora_a_;
+  at::Tensor lora_b_;
+  double lora_alpha_ = 0.0;
 };
 
 // LayerNorm over the last dim. eps is part of the architecture (1e-6 DINO and adaLN, 1e-5 else).
