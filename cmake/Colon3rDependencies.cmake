@@ -25,10 +25,10 @@ if(EXISTS "${_torch_include}/fmt/core.h")
   message(STATUS "LibTorch bundles fmt: using the system fmt of ${COLON3R_SYSTEM_FMT_DIR} first")
 endif()
 
-# Cyclone DDS and OpenCV serve the transport and data libraries (later issues); until those exist
-# the build only reports whether they are present.
+# Cyclone DDS serves the transport library (a later issue); until it exists the build only reports
+# whether it is present. OpenCV is the image/video layer of colon3r::data.
 find_package(CycloneDDS QUIET)
-find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs videoio)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
 
 set(COLON3R_WITH_CUDA OFF)
 if(NOT COLON3R_CUDA STREQUAL "OFF")

@@ -1,5 +1,6 @@
 # Protobuf schemas (configuration now; DDS *.idl types join with the transport library).
 set(_protos ${CMAKE_CURRENT_SOURCE_DIR}/colon3r_config.proto
+            ${CMAKE_CURRENT_SOURCE_DIR}/simulator_config.proto
             ${CMAKE_CURRENT_SOURCE_DIR}/checkpoint_manifest.proto)
 set(_gen_dir ${CMAKE_CURRENT_BINARY_DIR}/colon3r/idl)
 file(MAKE_DIRECTORY ${_gen_dir})

@@ -10,6 +10,11 @@ if(_geometry_tests)
   colon3r_add_test(geometry SOURCES ${_geometry_tests} DEPS colon3r::geometry)
 endif()
 
+file(GLOB _data_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/data/*_test.cpp)
+if(_data_tests AND TARGET colon3r::data)
+  colon3r_add_test(data SOURCES ${_data_tests} DEPS colon3r::data)
+endif()
+
 file(GLOB _metrics_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/metrics/*_test.cpp)
 if(_metrics_tests)
   colon3r_add_test(metrics SOURCES ${_metrics_tests} DEPS colon3r::metrics)
@@ -28,7 +33,8 @@ endif()
 # CLI tests spawn the real `colon3r` binary; they find it through COLON3R_CLI.
 file(GLOB _cli_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
 if(_cli_tests)
-  colon3r_add_test(integration SOURCES ${_cli_tests} DEPS colon3r::metrics colon3r::tensor)
+  colon3r_add_test(integration SOURCES ${_cli_tests} DEPS colon3r::metrics colon3r::tensor
+    nlohmann_json::nlohmann_json)
   target_compile_definitions(integration_test PRIVATE COLON3R_CLI="$<TARGET_FILE:colon3r>")
   add_dependencies(integration_test colon3r)
 endif()

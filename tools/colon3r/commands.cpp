@@ -6,8 +6,14 @@ const std::vector<Command>& Commands() {
   static const std::vector<Command> commands = {
       VersionCommand(),
       ExampleWindowCommand(),
+      PredictCommand(),
+      VggtLossCommand(),
 #ifdef COLON3R_HAVE_METRICS
       MetricsCommand(),
+#endif
+#ifdef COLON3R_HAVE_DATA
+      SimulateCommand(),
+      InspectCommand(),
 #endif
   };
   return commands;

@@ -25,5 +25,9 @@ const std::vector<Command>& Commands();
 Command VersionCommand();
 Command MetricsCommand();
 Command ExampleWindowCommand();
+Command PredictCommand();
+Command VggtLossCommand();
+Command SimulateCommand();
+Command InspectCommand();
 
 }  // namespace colon3r::cli
