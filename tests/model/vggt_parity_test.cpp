@@ -9,8 +9,8 @@
 #include <set>
 #include <string>
 
+#include "colon3r/geometry/pose_encoding.hpp"
 #include "colon3r/model/checkpoint.hpp"
-#include "colon3r/model/pose_encoding.hpp"
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/tensor/tensor_io.hpp"
 #include "colon3r/testing/status_matchers.hpp"
@@ -90,8 +90,8 @@ TEST_P(VggtParity, EveryOutputMatchesTheOfficialImplementation) {
   const int64_t frames = images.size(1);
   EXPECT_EQ(out.extrinsics.sizes(), (at::IntArrayRef{1, frames, 3, 4}));
   EXPECT_EQ(out.intrinsics.sizes(), (at::IntArrayRef{1, frames, 3, 3}));
-  auto [extrinsics, intrinsics] =
-      PoseEncodingToExtriIntri(reference.at(prefix + "pose_enc"), images.size(3), images.size(4));
+  auto [extrinsics, intrinsics] = geometry::PoseEncodingToExtriIntri(
+      reference.at(prefix + "pose_enc"), images.size(3), images.size(4));
   EXPECT_LE(MaxRelativeError(out.extrinsics, extrinsics), param.tolerance * 10);
   EXPECT_LE(MaxRelativeError(out.intrinsics, intrinsics), param.tolerance * 10);
 }

@@ -5,7 +5,7 @@
 #include <sstream>
 
 #include "colon3r/core/check.hpp"
-#include "colon3r/model/pose_encoding.hpp"
+#include "colon3r/geometry/pose_encoding.hpp"
 
 namespace colon3r::model {
 namespace {
@@ -89,7 +89,8 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
       out.pose_enc_list =
           camera_head_->Forward(out.aggregated_tokens_last, options.camera_iterations);
       out.pose_enc = out.pose_enc_list.back();
-      auto [extrinsics, intrinsics] = PoseEncodingToExtriIntri(out.pose_enc, height, width);
+      auto [extrinsics, intrinsics] =
+          geometry::PoseEncodingToExtriIntri(out.pose_enc, height, width);
       out.extrinsics = std::move(extrinsics);
       out.intrinsics = std::move(intrinsics);
     }
