@@ -1,6 +1,9 @@
 // `colon3r simulate` -> `colon3r inspect` end to end: the real binary writes each dataset layout
 // and reads it back; the summaries agree with each other within the formats' quantisation.
+#include <sys/wait.h>
+
 #include <array>
+#include <cmath>
 #include <cmath>
 #include <cstdio>
 #include <fstream>

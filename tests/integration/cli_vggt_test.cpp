@@ -2,7 +2,10 @@
 // the real binary, real files, numbers compared with the fixture's stored outputs.
 #include <ATen/ATen.h>
 
+#include <sys/wait.h>
+
 #include <array>
+#include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -21,7 +24,7 @@ std::string Fixture(const std::string& name) {
 }
 
 // Runs a command line; returns (exit code, stdout).
-std::pair<int, std::string> Run(const std::string& command) {
+std::pair<int, std::string> RunCommand(const std::string& command) {
   std::string out;
   FILE* pipe = ::popen((command + " 2>/dev/null").c_str(), "r");
   if (pipe == nullptr) return {-1, ""};
@@ -45,7 +48,7 @@ TEST(CliPredict, ReproducesTheOfficialOutputsInFloat64) {
   ASSERT_OK(WriteSafetensorsFile(images, {{"images", input}}));
   const std::string out = dir.File("out.safetensors");
   const auto [code, stdout_text] =
-      Run(std::string(COLON3R_CLI) + " predict --weights " + Fixture("tiny_weights.safetensors") +
+      RunCommand(std::string(COLON3R_CLI) + " predict --weights " + Fixture("tiny_weights.safetensors") +
           " --images " + images + " --out " + out + " --dtype f64");
   ASSERT_EQ(code, 0) << stdout_text;
   ASSERT_OK_AND_ASSIGN(SafetensorsFile predicted, SafetensorsFile::Open(out));
@@ -90,7 +93,7 @@ TEST(CliVggtLoss, GivesTheOfficialLossDictionary) {
   }
   ASSERT_OK(WriteSafetensorsFile(dir.File("pred.safetensors"), pred));
   ASSERT_OK(WriteSafetensorsFile(dir.File("gt.safetensors"), gt));
-  const auto [code, text] = Run(std::string(COLON3R_CLI) + " vggt-loss --pred " +
+  const auto [code, text] = RunCommand(std::string(COLON3R_CLI) + " vggt-loss --pred " +
                                 dir.File("pred.safetensors") + " --gt " +
                                 dir.File("gt.safetensors") + " --json");
   ASSERT_EQ(code, 0);
