@@ -1,4 +1,4 @@
-// `colon3r inspect DIR --format c3vd|simcol3d|video [--json] [--calibration FILE]`: what a
+// `colon3r inspect DIR --format c3vd|simcol3d|video [--json] [--camera FILE]`: what a
 // dataset folder holds, read through the libs/data readers: frame count, image size, camera
 // model and parameters, depth range in cm (valid pixels only: the formats' 0 and saturation
 // values are invalid), first and last world-to-camera pose (cm) and the trajectory length (sum
@@ -150,7 +150,7 @@ Status RunInspect(const Flags& flags) {
   }
   const std::string dir = flags.positional()[0];
   ASSIGN_OR_RETURN(const data::DatasetFormat format, data::ParseDatasetFormat(flags.Get("format")));
-  ASSIGN_OR_RETURN(const Summary s, Summarise(format, dir, flags.Get("calibration")));
+  ASSIGN_OR_RETURN(const Summary s, Summarise(format, dir, flags.Get("camera")));
   const nlohmann::json camera = CameraJson(s.camera);
   if (flags.GetSwitch("json")) {
     nlohmann::json j = {{"frames", s.frames},
@@ -196,10 +196,10 @@ Status RunInspect(const Flags& flags) {
 Command InspectCommand() {
   return {"inspect",
           "summarise a dataset folder: frames, image size, camera, depth range, poses, path length",
-          "colon3r inspect DIR --format c3vd|simcol3d|video [--json] [--calibration FILE]",
+          "colon3r inspect DIR --format c3vd|simcol3d|video [--json] [--camera FILE]",
           {{"format", "layout of DIR: c3vd, simcol3d or video", false, true, ""},
            {"json", "print one JSON object", true, false, ""},
-           {"calibration", "camera_intrinsics.txt to use (c3vd, video)", false, false, ""}},
+           {"camera", "camera_intrinsics.txt to use when none is found beside the data (c3vd, video)", false, false, ""}},
           &RunInspect};
 }
 
