@@ -199,7 +199,9 @@ Command InspectCommand() {
           "colon3r inspect DIR --format c3vd|simcol3d|video [--json] [--camera FILE]",
           {{"format", "layout of DIR: c3vd, simcol3d or video", false, true, ""},
            {"json", "print one JSON object", true, false, ""},
-           {"camera", "camera_intrinsics.txt to use when none is found beside the data (c3vd, video)", false, false, ""}},
+           {"camera",
+            "camera_intrinsics.txt (c3vd, video); takes precedence over one found beside the data",
+            false, false, ""}},
           &RunInspect};
 }
 
