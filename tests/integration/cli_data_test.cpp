@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "colon3r/testing/command.hpp"
 #include "colon3r/testing/paths.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 
@@ -19,13 +20,9 @@ namespace {
 using ::colon3r::testing::TempDir;
 
 std::pair<int, std::string> RunCli(const std::string& args) {
-  std::string out;
-  FILE* pipe = ::popen((std::string(COLON3R_CLI) + " " + args + " 2>/dev/null").c_str(), "r");
-  if (pipe == nullptr) return {-1, ""};
-  std::array<char, 4096> buffer{};
-  while (fgets(buffer.data(), buffer.size(), pipe) != nullptr) out += buffer.data();
-  const int status = ::pclose(pipe);
-  return {WEXITSTATUS(status), out};
+  const colon3r::testing::CommandResult r =
+      colon3r::testing::RunCommand(std::string(COLON3R_CLI) + " " + args);
+  return {r.exit_code, r.output};
 }
 
 nlohmann::json SimulateAndInspect(const TempDir& dir, const std::string& domain,

@@ -263,19 +263,13 @@ class CliMetricsTest : public ::testing::Test {
 
   // Runs `colon3r metrics` on the two files; stdout only, or stdout and stderr merged.
   RunResult Run(const std::string& extra, bool merge_stderr) const {
-    const std::string command = "COLON3R_LOG_LEVEL=info '" + std::string(COLON3R_CLI) +
-                                "' metrics --pred '" + Path("P.safetensors") + "' --gt '" +
-                                Path("G.safetensors") + "' " + extra +
-                                (merge_stderr ? " 2>&1" : " 2>/dev/null");
+    const colon3r::testing::CommandResult r = colon3r::testing::RunCommand(
+        "COLON3R_LOG_LEVEL=info '" + std::string(COLON3R_CLI) + "' metrics --pred '" +
+            Path("P.safetensors") + "' --gt '" + Path("G.safetensors") + "' " + extra,
+        merge_stderr);
     RunResult result;
-    FILE* pipe = ::popen(command.c_str(), "r");
-    if (pipe == nullptr) return result;
-    char buffer[4096];
-    size_t got;
-    while ((got = std::fread(buffer, 1, sizeof(buffer), pipe)) > 0)
-      result.output.append(buffer, got);
-    const int status = ::pclose(pipe);
-    result.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    result.exit_code = r.exit_code;
+    result.output = r.output;
     return result;
   }
 

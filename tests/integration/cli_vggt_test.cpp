@@ -11,6 +11,7 @@
 #include <string>
 
 #include "colon3r/tensor/tensor_io.hpp"
+#include "colon3r/testing/command.hpp"
 #include "colon3r/testing/paths.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 
@@ -25,13 +26,8 @@ std::string Fixture(const std::string& name) {
 
 // Runs a command line; returns (exit code, stdout).
 std::pair<int, std::string> RunCommand(const std::string& command) {
-  std::string out;
-  FILE* pipe = ::popen((command + " 2>/dev/null").c_str(), "r");
-  if (pipe == nullptr) return {-1, ""};
-  std::array<char, 4096> buffer{};
-  while (fgets(buffer.data(), buffer.size(), pipe) != nullptr) out += buffer.data();
-  const int status = ::pclose(pipe);
-  return {WEXITSTATUS(status), out};
+  const colon3r::testing::CommandResult r = colon3r::testing::RunCommand(command);
+  return {r.exit_code, r.output};
 }
 
 double RelativeError(const at::Tensor& a, const at::Tensor& reference) {
@@ -67,15 +63,12 @@ TEST(CliPredict, MissingImagesTensorIsNamed) {
   TempDir dir;
   const std::string images = dir.File("images.safetensors");
   ASSERT_OK(WriteSafetensorsFile(images, {{"frames", at::zeros({2, 3, 14, 14})}}));
-  std::string err_command = std::string(COLON3R_CLI) + " predict --weights " +
-                            Fixture("tiny_weights.safetensors") + " --images " + images +
-                            " --out " + dir.File("o.safetensors") + " 2>&1";
-  FILE* pipe = ::popen(err_command.c_str(), "r");
-  ASSERT_NE(pipe, nullptr);
-  std::string text;
-  std::array<char, 4096> buffer{};
-  while (fgets(buffer.data(), buffer.size(), pipe) != nullptr) text += buffer.data();
-  EXPECT_NE(WEXITSTATUS(::pclose(pipe)), 0);
+  const colon3r::testing::CommandResult r = colon3r::testing::RunCommand(
+      std::string(COLON3R_CLI) + " predict --weights " + Fixture("tiny_weights.safetensors") +
+          " --images " + images + " --out " + dir.File("o.safetensors"),
+      /*merge_stderr=*/true);
+  EXPECT_NE(r.exit_code, 0);
+  const std::string& text = r.output;
   EXPECT_NE(text.find("'images'"), std::string::npos) << text;
 }
 
