@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "colon3r/tensor/tensor_io.hpp"
+#include "colon3r/testing/command.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 
 namespace colon3r {
