@@ -10,6 +10,11 @@ if(_geometry_tests)
   colon3r_add_test(geometry SOURCES ${_geometry_tests} DEPS colon3r::geometry)
 endif()
 
+file(GLOB _reliability_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/reliability/*_test.cpp)
+if(_reliability_tests AND TARGET colon3r::reliability)
+  colon3r_add_test(reliability SOURCES ${_reliability_tests} DEPS colon3r::reliability)
+endif()
+
 file(GLOB _data_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/data/*_test.cpp)
 if(_data_tests AND TARGET colon3r::data)
   colon3r_add_test(data SOURCES ${_data_tests} DEPS colon3r::data)
@@ -28,6 +33,11 @@ endif()
 file(GLOB _model_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/model/*_test.cpp)
 if(_model_tests)
   colon3r_add_test(model SOURCES ${_model_tests} DEPS colon3r::model)
+endif()
+
+file(GLOB _pipeline_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/pipeline/*_test.cpp)
+if(_pipeline_tests AND TARGET colon3r::pipeline)
+  colon3r_add_test(pipeline SOURCES ${_pipeline_tests} DEPS colon3r::pipeline)
 endif()
 
 # CLI tests spawn the real `colon3r` binary; they find it through COLON3R_CLI.

@@ -2,3 +2,8 @@
 colon3r_add_library(tensor
   SOURCES src/tensor_io.cpp src/torch_compat.cpp
   PUBLIC_DEPS colon3r::core ${TORCH_LIBRARIES})
+if(COLON3R_WITH_CUDA)
+  # torch_compat's CUDA helpers (peak memory, device name) use the CUDA runtime API directly.
+  find_package(CUDAToolkit REQUIRED)
+  target_link_libraries(colon3r_tensor PUBLIC CUDA::cudart)
+endif()

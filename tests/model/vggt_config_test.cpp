@@ -133,9 +133,20 @@ TEST(VggtConfig, FromJsonNamesUnknownMissingAndMistypedKeys) {
               StatusIs(StatusCode::kInvalidArgument, HasSubstr("does not parse")));
 }
 
+TEST(VggtConfig, PresetsByName) {
+  ASSERT_OK_AND_ASSIGN(const VggtConfig big, VggtConfig::FromPreset("vggt_1b"));
+  EXPECT_EQ(big, VggtConfig::Vggt1B());
+  ASSERT_OK_AND_ASSIGN(const VggtConfig tiny, VggtConfig::FromPreset("tiny"));
+  EXPECT_EQ(tiny, VggtConfig::Tiny());
+  EXPECT_EQ(tiny.img_size, 112);
+  EXPECT_THAT(VggtConfig::FromPreset("huge").status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("vggt_1b, small or tiny")));
+}
+
 TEST(VggtConfig, ValidateNamesTheViolatedField) {
   EXPECT_OK(VggtConfig::Vggt1B().Validate());
   EXPECT_OK(VggtConfig::Small().Validate());
+  EXPECT_OK(VggtConfig::Tiny().Validate());
   EXPECT_OK(TinyFixtureDims().Validate());
 
   VggtConfig c = TinyFixtureDims();

@@ -7,6 +7,7 @@ const std::vector<Command>& Commands() {
       VersionCommand(),
       ExampleWindowCommand(),
       PredictCommand(),
+      BenchPredictCommand(),
       VggtLossCommand(),
 #ifdef COLON3R_HAVE_METRICS
       MetricsCommand(),
@@ -14,6 +15,10 @@ const std::vector<Command>& Commands() {
 #ifdef COLON3R_HAVE_DATA
       SimulateCommand(),
       InspectCommand(),
+#endif
+#ifdef COLON3R_HAVE_PIPELINE
+      TrainSourceCommand(),
+      AdaptCommand(),
 #endif
   };
   return commands;

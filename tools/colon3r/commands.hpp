@@ -26,8 +26,11 @@ Command VersionCommand();
 Command MetricsCommand();
 Command ExampleWindowCommand();
 Command PredictCommand();
+Command BenchPredictCommand();
 Command VggtLossCommand();
 Command SimulateCommand();
 Command InspectCommand();
+Command TrainSourceCommand();
+Command AdaptCommand();
 
 }  // namespace colon3r::cli

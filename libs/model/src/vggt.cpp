@@ -1,5 +1,9 @@
 #include "colon3r/model/vggt.hpp"
 
+#include <optional>
+
+#include "colon3r/tensor/torch_compat.hpp"
+
 #include <c10/util/Exception.h>
 
 #include <sstream>
@@ -81,7 +85,26 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
 
     std::vector<int64_t> keep = config_.dpt_layers;
     keep.push_back(config_.depth - 1);
-    const AggregatorOutput aggregated = aggregator_->Forward(images, keep);
+    const bool autocast = options.autocast_dtype.has_value();
+    if (autocast && !reference.is_cuda()) {
+      return InvalidArgumentError(
+          "VggtForwardOptions.autocast_dtype: mixed precision needs the model on CUDA");
+    }
+    AggregatorOutput aggregated;
+    {
+      // The official inference runs the aggregator under CUDA autocast (bf16 / fp16).
+      std::optional<AutocastRegion> region;
+      if (autocast) region.emplace(at::kCUDA, true, *options.autocast_dtype);
+      aggregated = aggregator_->Forward(images, keep);
+    }
+    // ... and the heads with autocast disabled, in the dtype of their weights.
+    std::optional<AutocastRegion> heads_region;
+    if (autocast) {
+      heads_region.emplace(at::kCUDA, false, *options.autocast_dtype);
+      for (at::Tensor& layer : aggregated.layers) {
+        if (layer.defined()) layer = layer.to(reference.scalar_type());
+      }
+    }
 
     VggtOutput out;
     out.aggregated_tokens_last = aggregated.layers.back();

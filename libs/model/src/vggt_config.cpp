@@ -87,6 +87,26 @@ VggtConfig VggtConfig::Small() {
   return c;
 }
 
+VggtConfig VggtConfig::Tiny() {
+  VggtConfig c = Small();
+  c.img_size = 112;
+  c.embed_dim = 64;
+  c.dino_embed_dim = 64;
+  c.dino_depth = 2;
+  c.camera_trunk_depth = 1;
+  c.dpt_features = 32;
+  c.dpt_out_channels = {16, 32, 64, 64};
+  return c;
+}
+
+Result<VggtConfig> VggtConfig::FromPreset(std::string_view name) {
+  if (name == "vggt_1b") return Vggt1B();
+  if (name == "small") return Small();
+  if (name == "tiny") return Tiny();
+  return InvalidArgumentError("model preset '" + std::string(name) +
+                              "': expected vggt_1b, small or tiny");
+}
+
 Result<VggtConfig> VggtConfig::FromJson(std::string_view text) {
   nlohmann::json json;
   try {

@@ -2,6 +2,13 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 #include <ATen/Context.h>
+#include <ATen/autocast_mode.h>
+
+#ifdef COLON3R_WITH_CUDA
+#include <c10/cuda/CUDACachingAllocator.h>
+#include <c10/cuda/CUDAFunctions.h>
+#include <cuda_runtime_api.h>
+#endif
 
 #include <mutex>
 
@@ -29,6 +36,127 @@ at::Tensor ScaledDotProductAttention(const at::Tensor& q, const at::Tensor& k,
 #else
   const double scale = std::pow(static_cast<double>(q.size(-1)), -0.5);  // Python d**-0.5
   return at::matmul(at::softmax(at::matmul(q * scale, k.transpose(-2, -1)), -1), v);
+#endif
+}
+
+const char* AttentionBackendName(AttentionBackend backend) {
+  switch (backend) {
+    case AttentionBackend::kAll: return "all";
+    case AttentionBackend::kFlash: return "flash";
+    case AttentionBackend::kEfficient: return "efficient";
+    case AttentionBackend::kMath: return "math";
+    case AttentionBackend::kFlashOrEfficient: return "flash_or_efficient";
+  }
+  return "?";
+}
+
+Status SetAttentionBackend(AttentionBackend backend) {
+#if COLON3R_TORCH_AT_LEAST(2, 0)
+  const bool flash = backend == AttentionBackend::kAll || backend == AttentionBackend::kFlash ||
+                     backend == AttentionBackend::kFlashOrEfficient;
+  const bool efficient = backend == AttentionBackend::kAll ||
+                         backend == AttentionBackend::kEfficient ||
+                         backend == AttentionBackend::kFlashOrEfficient;
+  const bool math = backend == AttentionBackend::kAll || backend == AttentionBackend::kMath;
+  at::globalContext().setSDPUseFlash(flash);
+  at::globalContext().setSDPUseMemEfficient(efficient);
+  at::globalContext().setSDPUseMath(math);
+#if COLON3R_TORCH_AT_LEAST(2, 3)
+  at::globalContext().setSDPUseCuDNN(backend == AttentionBackend::kAll);
+#endif
+  return OkStatus();
+#else
+  if (backend == AttentionBackend::kAll || backend == AttentionBackend::kMath) return OkStatus();
+  return UnimplementedError(std::string("attention backend '") + AttentionBackendName(backend) +
+                            "' needs LibTorch >= 2.0 (this is " + TorchVersionString() + ")");
+#endif
+}
+
+namespace {
+bool AutocastEnabled(at::DeviceType device) {
+#if COLON3R_TORCH_AT_LEAST(2, 4)
+  return at::autocast::is_autocast_enabled(device);
+#else
+  return device == at::kCUDA ? at::autocast::is_enabled() : at::autocast::is_cpu_enabled();
+#endif
+}
+at::ScalarType AutocastDtype(at::DeviceType device) {
+#if COLON3R_TORCH_AT_LEAST(2, 4)
+  return at::autocast::get_autocast_dtype(device);
+#else
+  return device == at::kCUDA ? at::autocast::get_autocast_gpu_dtype()
+                             : at::autocast::get_autocast_cpu_dtype();
+#endif
+}
+void SetAutocast(at::DeviceType device, bool enabled, at::ScalarType dtype) {
+#if COLON3R_TORCH_AT_LEAST(2, 4)
+  at::autocast::set_autocast_enabled(device, enabled);
+  at::autocast::set_autocast_dtype(device, dtype);
+#else
+  if (device == at::kCUDA) {
+    at::autocast::set_enabled(enabled);
+    at::autocast::set_autocast_gpu_dtype(dtype);
+  } else {
+    at::autocast::set_cpu_enabled(enabled);
+    at::autocast::set_autocast_cpu_dtype(dtype);
+  }
+#endif
+}
+}  // namespace
+
+AutocastRegion::AutocastRegion(at::DeviceType device, bool enabled, at::ScalarType dtype)
+    : device_(device),
+      previous_enabled_(AutocastEnabled(device)),
+      previous_dtype_(AutocastDtype(device)) {
+  SetAutocast(device, enabled, dtype);
+  at::autocast::increment_nesting();
+}
+
+AutocastRegion::~AutocastRegion() {
+  if (at::autocast::decrement_nesting() == 0) at::autocast::clear_cache();
+  SetAutocast(device_, previous_enabled_, previous_dtype_);
+}
+
+void CudaSynchronize() {
+#ifdef COLON3R_WITH_CUDA
+  if (at::hasCUDA()) c10::cuda::device_synchronize();
+#endif
+}
+
+void CudaResetPeakMemory() {
+#ifdef COLON3R_WITH_CUDA
+  if (at::hasCUDA()) c10::cuda::CUDACachingAllocator::resetPeakStats(c10::cuda::current_device());
+#endif
+}
+
+int64_t CudaPeakAllocatedBytes() {
+#ifdef COLON3R_WITH_CUDA
+  if (!at::hasCUDA()) return 0;
+  const auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(c10::cuda::current_device());
+  return stats.allocated_bytes[0].peak;  // [0] = StatType::AGGREGATE
+#else
+  return 0;
+#endif
+}
+
+int64_t CudaPeakReservedBytes() {
+#ifdef COLON3R_WITH_CUDA
+  if (!at::hasCUDA()) return 0;
+  const auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(c10::cuda::current_device());
+  return stats.reserved_bytes[0].peak;
+#else
+  return 0;
+#endif
+}
+
+std::string CudaDeviceName() {
+#ifdef COLON3R_WITH_CUDA
+  if (!at::hasCUDA()) return "";
+  cudaDeviceProp prop;
+  if (cudaGetDeviceProperties(&prop, c10::cuda::current_device()) != cudaSuccess) return "";
+  return prop.name;
+#else
+  return "";
 #endif
 }
 

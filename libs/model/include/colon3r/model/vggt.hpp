@@ -17,6 +17,7 @@
 #include <cstdint>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -47,6 +48,11 @@ struct VggtForwardOptions {
   bool depth = true;
   bool points = true;
   int64_t camera_iterations = CameraHead::kDefaultIterations;
+  // Mixed precision as the official inference runs it (VGGT.md §8): the aggregator under CUDA
+  // autocast in this dtype (at::kBFloat16 or at::kHalf), the heads with autocast disabled in the
+  // parameters' dtype (float32). Needs the model on CUDA; nullopt = everything in the parameters'
+  // dtype.
+  std::optional<at::ScalarType> autocast_dtype;
 };
 
 class Vggt : public torch::nn::Module {

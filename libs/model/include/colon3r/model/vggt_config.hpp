@@ -45,6 +45,11 @@ struct VggtConfig {
   // A model small enough to train from scratch on 2 CPU cores (embed 96, 4+4 blocks, DINO
   // 3 blocks, 3.5 M parameters), e.g. on the simulator at 126x126 or 168x224.
   static VggtConfig Small();
+  // The main job's model: trains from scratch in minutes on 2 CPU cores at 112x84 (embed 64,
+  // 4+4 blocks, DINO 2 blocks, img_size 112, ~1 M parameters).
+  static VggtConfig Tiny();
+  // "vggt_1b", "small" or "tiny"; InvalidArgument listing the names otherwise.
+  static Result<VggtConfig> FromPreset(std::string_view name);
   // Parses the JSON object of a weights file's `__metadata__["config"]`. Every key of ToJson()
   // must be present with an integer (or integer-array) value; unknown keys are refused.
   // Errors (InvalidArgument) name the key. The result is Validate()d.

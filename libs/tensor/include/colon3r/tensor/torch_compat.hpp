@@ -7,6 +7,8 @@
 
 #include <string>
 
+#include "colon3r/core/status.hpp"
+
 #define COLON3R_TORCH_AT_LEAST(major, minor) \
   (TORCH_VERSION_MAJOR > (major) ||          \
    (TORCH_VERSION_MAJOR == (major) && TORCH_VERSION_MINOR >= (minor)))
@@ -29,5 +31,43 @@ bool CudaAvailable();
 // (q * D^-1/2) k^T -> softmax -> v. Same math; the rounding differs by kernel.
 at::Tensor ScaledDotProductAttention(const at::Tensor& q, const at::Tensor& k,
                                      const at::Tensor& v);
+
+// The kernels at::scaled_dot_product_attention may pick (LibTorch >= 2.0, process-wide):
+//   kAll        every backend allowed, PyTorch's own choice (its default);
+//   kFlash      FlashAttention-2 only (fp16 / bf16 on sm80+; errors on other dtypes);
+//   kEfficient  memory-efficient attention only;
+//   kMath       the reference math kernel only (exact softmax; any dtype, CPU and CUDA);
+//   kFlashOrEfficient  flash where it applies, else memory-efficient (no silent math fallback).
+// On 1.13 only the plain formula exists: kMath and kAll are accepted, the others return
+// Unimplemented.
+enum class AttentionBackend { kAll, kFlash, kEfficient, kMath, kFlashOrEfficient };
+const char* AttentionBackendName(AttentionBackend backend);  // "all", "flash", ...
+Status SetAttentionBackend(AttentionBackend backend);
+
+// RAII: autocast for `device` (kCUDA or kCPU) enabled or disabled with `dtype`, restoring the
+// previous state (enabled flag, dtype) on destruction, with autocast's nesting counter and weight
+// cache handled like torch.autocast's context manager. Thread-local, as autocast itself.
+class AutocastRegion {
+ public:
+  AutocastRegion(at::DeviceType device, bool enabled, at::ScalarType dtype = at::kBFloat16);
+  ~AutocastRegion();
+  AutocastRegion(const AutocastRegion&) = delete;
+  AutocastRegion& operator=(const AutocastRegion&) = delete;
+
+ private:
+  at::DeviceType device_;
+  bool previous_enabled_;
+  at::ScalarType previous_dtype_;
+};
+
+// CUDA helpers for benchmarks; without CUDA they do nothing / return 0.
+void CudaSynchronize();
+void CudaResetPeakMemory();
+// Peak bytes allocated by tensors (torch.cuda.max_memory_allocated) since the last reset.
+int64_t CudaPeakAllocatedBytes();
+// Peak bytes reserved by the caching allocator (torch.cuda.max_memory_reserved).
+int64_t CudaPeakReservedBytes();
+// "NVIDIA H100 80GB HBM3" or "" without CUDA.
+std::string CudaDeviceName();
 
 }  // namespace colon3r

@@ -1,0 +1,328 @@
+#include "colon3r/reliability/reliability.hpp"
+
+#include <c10/core/GradMode.h>
+
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include "colon3r/geometry/depth.hpp"
+#include "colon3r/geometry/se3.hpp"
+#include "image_quality.hpp"
+#include "pixel_terms.hpp"
+#include "tensor_checks.hpp"
+
+namespace colon3r::reliability {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+std::string Num(double value, int precision = 3) {
+  std::ostringstream os;
+  os.precision(precision);
+  os << value;
+  return os.str();
+}
+
+std::string Percent(double fraction) { return Num(100.0 * fraction) + "%"; }
+
+void AppendReason(std::string* reasons, const std::string& reason) {
+  if (!reasons->empty()) *reasons += "; ";
+  *reasons += reason;
+}
+
+// Input checks of ComputeTeacherReliability; returns the camera to use (`owned` keeps a pinhole
+// model built from intrinsics alive).
+Result<const geometry::CameraModel*> CheckTeacherInputs(
+    const std::string& where, const at::Tensor& images, const WindowGeometry& teacher,
+    std::unique_ptr<geometry::PinholeCameras>* owned) {
+  const at::Tensor& depth = teacher.depth;
+  if (!depth.defined() || depth.dim() != 3 || depth.size(0) < 2 || depth.size(1) < 3 ||
+      depth.size(2) < 3) {
+    return InvalidArgumentError(where + ": teacher depth has shape " +
+                                internal::ShapeString(depth) +
+                                ", expected [S,H,W] with S >= 2 frames and H, W >= 3 pixels");
+  }
+  const int64_t s = depth.size(0), h = depth.size(1), w = depth.size(2);
+  RETURN_IF_ERROR(
+      internal::CheckFloatTensor(where, depth, "teacher depth", depth.sizes(), "[S,H,W]", ""));
+  const std::string from_depth = "(S,H,W from teacher depth)";
+  RETURN_IF_ERROR(
+      internal::CheckFloatTensor(where, images, "images", {s, 3, h, w}, "[S,3,H,W]", from_depth));
+  if (teacher.depth_conf.defined()) {
+    RETURN_IF_ERROR(internal::CheckFloatTensor(where, teacher.depth_conf, "teacher depth_conf",
+                                               {s, h, w}, "[S,H,W]", from_depth));
+  }
+  RETURN_IF_ERROR(internal::CheckFloatTensor(where, teacher.extrinsics, "teacher extrinsics",
+                                             {s, 3, 4}, "[S,3,4]", "(S from teacher depth)"));
+  if (teacher.camera) {
+    if (teacher.camera->width() != w || teacher.camera->height() != h) {
+      return InvalidArgumentError(where + ": teacher camera '" + teacher.camera->Name() + "' is " +
+                                  std::to_string(teacher.camera->width()) + "x" +
+                                  std::to_string(teacher.camera->height()) +
+                                  " pixels, teacher depth has shape " +
+                                  internal::ShapeString(depth) + " (expected W x H to match)");
+    }
+    return teacher.camera.get();
+  }
+  if (!teacher.intrinsics.defined()) {
+    return InvalidArgumentError(where +
+                                ": teacher camera is null and teacher intrinsics is undefined, "
+                                "expected a camera model or intrinsics [S,3,3]");
+  }
+  RETURN_IF_ERROR(internal::CheckFloatTensor(where, teacher.intrinsics, "teacher intrinsics",
+                                             {s, 3, 3}, "[S,3,3]", "(S from teacher depth)"));
+  auto pinhole =
+      geometry::PinholeCameras::Create(teacher.intrinsics.detach().to(depth.options()), w, h);
+  if (!pinhole.ok()) return pinhole.status().WithContext(where + ": teacher");
+  *owned = std::make_unique<geometry::PinholeCameras>(std::move(pinhole).value());
+  return owned->get();
+}
+
+// "every teacher output is finite and > 0" (C_geo), with the reason when not.
+std::string TeacherInvalidReason(const at::Tensor& depth_ok, const at::Tensor& conf,
+                                 const at::Tensor& extrinsics) {
+  std::string reasons;
+  const int64_t bad_depth = (~depth_ok).sum().item<int64_t>();
+  if (bad_depth > 0) {
+    AppendReason(&reasons, "teacher depth has " + std::to_string(bad_depth) + " of " +
+                               std::to_string(depth_ok.numel()) +
+                               " values non-finite or non-positive");
+  }
+  if (conf.defined()) {
+    const int64_t bad_conf = (~(at::isfinite(conf) & (conf > 0))).sum().item<int64_t>();
+    if (bad_conf > 0) {
+      AppendReason(&reasons, "teacher depth_conf has " + std::to_string(bad_conf) +
+                                 " values non-finite or non-positive");
+    }
+  }
+  const int64_t bad_pose = (~at::isfinite(extrinsics)).sum().item<int64_t>();
+  if (bad_pose > 0) {
+    AppendReason(&reasons,
+                 "teacher extrinsics have " + std::to_string(bad_pose) + " non-finite entries");
+  }
+  return reasons;
+}
+
+}  // namespace
+
+NamedTensors TeacherReliability::NamedTerms() const {
+  return {{"m", mask.to(w_pix.scalar_type())},
+          {"eta_conf", eta_conf},
+          {"eta_dep", eta_dep},
+          {"eta_cyc", eta_cyc},
+          {"eta_vis", eta_vis},
+          {"eta_app", eta_app},
+          {"w_pix", w_pix}};
+}
+
+NamedTensors Reliability::NamedTerms() const {
+  NamedTensors terms = teacher.NamedTerms();
+  terms.emplace_back("w", weights);
+  return terms;
+}
+
+Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
+                                                     const WindowGeometry& teacher,
+                                                     const ReliabilityOptions& options) {
+  const std::string where = "ComputeTeacherReliability";
+  RETURN_IF_ERROR(options.Validate().WithContext(where));
+  std::unique_ptr<geometry::PinholeCameras> owned_camera;
+  ASSIGN_OR_RETURN(const geometry::CameraModel* camera,
+                   CheckTeacherInputs(where, images, teacher, &owned_camera));
+
+  c10::NoGradGuard no_grad;
+  const at::Tensor depth = teacher.depth.detach();
+  const at::TensorOptions opts = depth.options();
+  const int64_t s = depth.size(0), h = depth.size(1), w = depth.size(2);
+  const at::Tensor extrinsics = teacher.extrinsics.detach().to(opts);
+  const at::Tensor rgb = images.detach().to(opts);
+  const at::Tensor conf =
+      teacher.depth_conf.defined() ? teacher.depth_conf.detach().to(opts) : at::Tensor();
+
+  TeacherReliability out;
+  out.frames = s;
+  out.height = h;
+  out.width = w;
+
+  // ---- Transfer and mask m (Eq. 7, Eq. 11) ----
+  auto transfer = geometry::TransferAllPairs(depth, extrinsics, *camera,
+                                             static_cast<double>(options.border_px));
+  if (!transfer.ok()) return transfer.status().WithContext(where);
+  const at::Tensor& src = transfer->pairs.src;
+  const at::Tensor& dst = transfer->pairs.dst;
+  const at::Tensor target_depth =
+      geometry::SampleBilinear(depth.index_select(0, dst), transfer->pixels);
+  geometry::CrossViewMaskOptions mask_options;
+  mask_options.occlusion_ratio = options.occlusion_ratio;
+  mask_options.specular_luminance = options.specular_luminance;
+  mask_options.specular_saturation = options.specular_saturation;
+  const at::Tensor m = geometry::CrossViewMask(*transfer, target_depth, rgb, mask_options);
+  const at::Tensor& d_tilde = transfer->depth;
+
+  // ---- Pixel terms ----
+  const at::Tensor depth_ok = at::isfinite(depth) & (depth > 0);
+  const at::Tensor abs_error = (d_tilde - target_depth).abs();
+  out.eta_dep = internal::UnitWhere(m, at::exp(-abs_error / (options.eta_dep_rel * d_tilde)));
+
+  out.cycle_error = internal::CycleError(*transfer, target_depth, m, extrinsics, *camera);
+  const double sigma = options.eta_cyc_sigma_px;
+  out.eta_cyc = internal::UnitWhere(m, at::exp(-out.cycle_error.pow(2) / (2.0 * sigma * sigma)));
+
+  if (conf.defined()) {
+    const at::Tensor median = internal::FrameMedian(conf, conf > 0).view({s, 1, 1});
+    out.eta_conf = internal::UnitWhere(m, (conf / (conf + median)).index_select(0, src));
+  } else {
+    out.eta_conf = m.to(opts.dtype());
+  }
+
+  const at::Tensor points = geometry::DepthToCameraPoints(
+      at::where(depth_ok, depth, at::full_like(depth, kNaN)), *camera);  // [S,H,W,3]
+  const at::Tensor relative =
+      geometry::RelativePose(extrinsics.index_select(0, src), extrinsics.index_select(0, dst));
+  out.eta_vis = internal::UnitWhere(
+      m, internal::VisibilityCosine(points, internal::SurfaceNormals(points), relative, src));
+
+  const at::Tensor grey = internal::Luminance(rgb);
+  const at::Tensor grey_j = geometry::SampleBilinear(grey.index_select(0, dst), transfer->pixels);
+  out.eta_app = internal::UnitWhere(
+      m, at::exp(-(grey.index_select(0, src) - grey_j).abs() / options.eta_app_scale));
+
+  out.w_pix = internal::UnitWhere(
+      m, (out.eta_conf * out.eta_dep * out.eta_cyc * out.eta_vis * out.eta_app).pow(1.0 / 5.0));
+
+  // ---- Pair terms (Eq. 10) ----
+  const int64_t p = src.size(0);
+  out.coverage = m.to(opts.dtype()).mean({1, 2});
+  const at::Tensor pose_finite = at::isfinite(relative).reshape({p, -1}).all(1);
+  out.h_pair = (out.coverage >= options.min_pair_coverage) & pose_finite;
+  out.rho_sup = (out.coverage / options.full_coverage).clamp_max(1.0);
+  const at::Tensor t = relative.select(-1, 3);
+  out.translation = (t * t).sum(-1).sqrt();
+  out.rotation_deg = geometry::RotationAngles(relative.narrow(-1, 0, 3)) * (180.0 / kPi);
+  out.median_depth = internal::FrameMedian(depth, depth_ok);
+  const at::Tensor all_pairs =
+      at::ones({p}, at::TensorOptions().dtype(at::kBool).device(opts.device()));
+  out.rho_mot = internal::UnitWhere(
+      all_pairs, at::exp(-(out.translation / out.median_depth.index_select(0, src)) /
+                         options.motion_translation_scale) *
+                     at::exp(-out.rotation_deg / options.motion_rotation_deg));
+  const at::Tensor consistent =
+      m & (abs_error / d_tilde < options.geo_depth_rel) & (out.cycle_error < options.geo_fb_px);
+  const at::Tensor valid_count = m.sum({1, 2}).to(opts.dtype());
+  out.rho_geo = internal::UnitWhere(
+      valid_count > 0, consistent.sum({1, 2}).to(opts.dtype()) / valid_count.clamp_min(1.0));
+  out.w_pair = internal::UnitWhere(
+      out.h_pair, options.beta + (1.0 - options.beta) *
+                                     (out.rho_sup * out.rho_mot * out.rho_geo).pow(1.0 / 3.0));
+
+  // ---- Frame and window terms ----
+  const internal::ImageQuality quality = internal::ComputeImageQuality(grey, options);
+  out.exposed_fraction = quality.exposed_fraction;
+  out.laplacian_variance = quality.laplacian_variance;
+  out.c_img = quality.c_img;
+  out.window_median_depth =
+      at::nanmedian(at::where(depth_ok, depth, at::full_like(depth, kNaN)).reshape({-1}))
+          .item<double>();
+  out.teacher_invalid_reason = TeacherInvalidReason(depth_ok, conf, extrinsics);
+  out.teacher_valid = out.teacher_invalid_reason.empty();
+
+  out.pixels = transfer->pixels;
+  out.transferred_depth = transfer->depth;
+  out.target_depth = target_depth;
+  out.mask = m;
+  out.pairs = transfer->pairs;
+  return out;
+}
+
+Result<Reliability> CombineWithStudent(const TeacherReliability& teacher,
+                                       const at::Tensor& student_depth,
+                                       const ReliabilityOptions& options) {
+  const std::string where = "CombineWithStudent";
+  RETURN_IF_ERROR(options.Validate().WithContext(where));
+  if (teacher.frames < 2 || !teacher.w_pix.defined() || !teacher.w_pair.defined() ||
+      !teacher.c_img.defined()) {
+    return InvalidArgumentError(where +
+                                ": teacher reliability is empty, expected the result of "
+                                "ComputeTeacherReliability");
+  }
+  const int64_t s = teacher.frames, h = teacher.height, w = teacher.width;
+  RETURN_IF_ERROR(internal::CheckFloatTensor(where, student_depth, "student_depth", {s, h, w},
+                                             "[S,H,W]", "(like the teacher depth)"));
+  c10::NoGradGuard no_grad;
+  const at::TensorOptions opts = teacher.w_pix.options();
+  const at::Tensor depth = student_depth.detach().to(opts);
+  const at::Tensor depth_ok = at::isfinite(depth) & (depth > 0);
+
+  Reliability out;
+  out.teacher = teacher;
+  std::string reasons;
+
+  // C_img (every frame).
+  out.c_img = teacher.c_img.all().item<bool>();
+  if (!out.c_img) {
+    const at::Tensor exposed = teacher.exposed_fraction.to(at::kCPU, at::kDouble);
+    const at::Tensor variance = teacher.laplacian_variance.to(at::kCPU, at::kDouble);
+    const at::Tensor passed = teacher.c_img.to(at::kCPU);
+    for (int64_t i = 0; i < s; ++i) {
+      if (passed[i].item<bool>()) continue;
+      const double fraction = exposed[i].item<double>();
+      const double var = variance[i].item<double>();
+      std::string detail;
+      if (!(fraction >= options.image_min_valid_fraction)) {
+        detail = Percent(fraction) + " of pixels with luminance in [" +
+                 Num(options.image_luminance_min) + ", " + Num(options.image_luminance_max) +
+                 "] < " + Percent(options.image_min_valid_fraction);
+      }
+      if (!(var > options.image_min_laplacian_var)) {
+        detail += std::string(detail.empty() ? "" : ", ") + "Laplacian variance " + Num(var) +
+                  " <= " + Num(options.image_min_laplacian_var);
+      }
+      AppendReason(&reasons, "blank or blurred frame " + std::to_string(i) + " (" + detail + ")");
+    }
+  }
+
+  // C_geo.
+  const int64_t p = teacher.h_pair.size(0);
+  const int64_t passing = teacher.h_pair.sum().item<int64_t>();
+  out.pair_pass_fraction = p > 0 ? static_cast<double>(passing) / static_cast<double>(p) : 0.0;
+  const int64_t bad_student = (~depth_ok).sum().item<int64_t>();
+  if (!teacher.teacher_valid) AppendReason(&reasons, teacher.teacher_invalid_reason);
+  if (bad_student > 0) {
+    AppendReason(&reasons, "student depth has " + std::to_string(bad_student) + " of " +
+                               std::to_string(depth_ok.numel()) +
+                               " values non-finite or non-positive");
+  }
+  const bool enough_pairs = out.pair_pass_fraction >= options.min_geo_pair_fraction;
+  if (!enough_pairs) {
+    AppendReason(&reasons, "only " + std::to_string(passing) + " of " + std::to_string(p) +
+                               " pairs pass h_pair (coverage >= " + Num(options.min_pair_coverage) +
+                               ", finite relative pose), " +
+                               Percent(options.min_geo_pair_fraction) + " required");
+  }
+  out.c_geo = teacher.teacher_valid && bad_student == 0 && enough_pairs;
+
+  // Scale ratio rho_n (Eq. 9).
+  const double student_median =
+      at::nanmedian(at::where(depth_ok, depth, at::full_like(depth, kNaN)).reshape({-1}))
+          .item<double>();
+  out.rho_n = student_median / teacher.window_median_depth;
+  const bool scale_ok = out.rho_n >= options.rho_min && out.rho_n <= options.rho_max;
+  if (!scale_ok) {
+    AppendReason(&reasons, std::isfinite(out.rho_n)
+                               ? "scale ratio " + Num(out.rho_n) + " outside [" +
+                                     Num(options.rho_min) + ", " + Num(options.rho_max) + "]"
+                               : std::string("scale ratio undefined (student median ") +
+                                     Num(student_median) + ", teacher median " +
+                                     Num(teacher.window_median_depth) + ")");
+  }
+
+  out.w_seq = out.c_img && out.c_geo && scale_ok;
+  out.reason = out.w_seq ? std::string() : reasons;
+  out.weights = teacher.w_pix * teacher.w_pair.view({p, 1, 1}) * (out.w_seq ? 1.0 : 0.0);
+  out.mean_weight = out.weights.mean().item<double>();
+  return out;
+}
+
+}  // namespace colon3r::reliability

@@ -1,0 +1,109 @@
+#include "colon3r/training/adamw.hpp"
+
+#include <c10/core/GradMode.h>
+
+#include <cmath>
+
+namespace colon3r::training {
+
+Status AdamWOptions::Validate() const {
+  auto bad = [](const std::string& field, double value, const std::string& rule) {
+    return InvalidArgumentError("AdamWOptions." + field + " = " + std::to_string(value) + ": " +
+                                rule);
+  };
+  if (!(beta1 >= 0 && beta1 < 1)) return bad("beta1", beta1, "must be in [0, 1)");
+  if (!(beta2 >= 0 && beta2 < 1)) return bad("beta2", beta2, "must be in [0, 1)");
+  if (!(eps > 0)) return bad("eps", eps, "must be > 0");
+  if (!(weight_decay >= 0) || !std::isfinite(weight_decay)) {
+    return bad("weight_decay", weight_decay, "must be finite and >= 0");
+  }
+  return OkStatus();
+}
+
+AdamW::AdamW(NamedParameters parameters, AdamWOptions options)
+    : parameters_(std::move(parameters)), options_(options), slots_(parameters_.size()) {}
+
+void AdamW::ZeroGrad() {
+  for (auto& [name, p] : parameters_) {
+    if (p.grad().defined()) p.mutable_grad() = at::Tensor();
+  }
+}
+
+void AdamW::Step(double lr) {
+  c10::NoGradGuard no_grad;
+  for (size_t i = 0; i < parameters_.size(); ++i) {
+    at::Tensor& p = parameters_[i].second;
+    const at::Tensor& g = p.grad();
+    if (!g.defined()) continue;
+    Slot& s = slots_[i];
+    if (!s.exp_avg.defined()) {
+      s.exp_avg = at::zeros_like(p);
+      s.exp_avg_sq = at::zeros_like(p);
+    }
+    s.step += 1;
+    p.mul_(1 - lr * options_.weight_decay);
+    s.exp_avg.mul_(options_.beta1).add_(g, 1 - options_.beta1);
+    s.exp_avg_sq.mul_(options_.beta2).addcmul_(g, g, 1 - options_.beta2);
+    const double bias1 = 1 - std::pow(options_.beta1, static_cast<double>(s.step));
+    const double bias2 = 1 - std::pow(options_.beta2, static_cast<double>(s.step));
+    const at::Tensor denom = (s.exp_avg_sq.sqrt() / std::sqrt(bias2)).add_(options_.eps);
+    p.addcdiv_(s.exp_avg, denom, -lr / bias1);
+  }
+}
+
+std::vector<std::pair<std::string, at::Tensor>> AdamW::StateTensors() const {
+  std::vector<std::pair<std::string, at::Tensor>> out;
+  for (size_t i = 0; i < parameters_.size(); ++i) {
+    const Slot& s = slots_[i];
+    if (!s.exp_avg.defined()) continue;
+    const std::string& key = parameters_[i].first;
+    out.emplace_back(key + ".exp_avg", s.exp_avg);
+    out.emplace_back(key + ".exp_avg_sq", s.exp_avg_sq);
+    out.emplace_back(key + ".step", at::scalar_tensor(s.step, at::kLong));
+  }
+  return out;
+}
+
+Status AdamW::LoadState(const std::map<std::string, at::Tensor>& tensors) {
+  std::map<std::string, size_t> index;
+  for (size_t i = 0; i < parameters_.size(); ++i) index[parameters_[i].first] = i;
+  std::vector<Slot> slots(parameters_.size());
+  size_t used = 0;
+  for (size_t i = 0; i < parameters_.size(); ++i) {
+    const std::string& key = parameters_[i].first;
+    auto m = tensors.find(key + ".exp_avg");
+    auto v = tensors.find(key + ".exp_avg_sq");
+    auto t = tensors.find(key + ".step");
+    const int present = (m != tensors.end()) + (v != tensors.end()) + (t != tensors.end());
+    if (present == 0) continue;
+    if (present != 3) {
+      return InvalidArgumentError("optimizer state of '" + key +
+                                  "' is incomplete: expected exp_avg, exp_avg_sq and step");
+    }
+    const at::Tensor& p = parameters_[i].second;
+    for (const auto* it : {&m, &v}) {
+      if ((*it)->second.sizes() != p.sizes()) {
+        return InvalidArgumentError("optimizer state '" + (*it)->first + "' has shape " +
+                                    c10::str((*it)->second.sizes()) + ", the parameter has " +
+                                    c10::str(p.sizes()));
+      }
+    }
+    slots[i].exp_avg = m->second.to(p.options()).clone();
+    slots[i].exp_avg_sq = v->second.to(p.options()).clone();
+    slots[i].step = t->second.item<int64_t>();
+    used += 3;
+  }
+  if (used != tensors.size()) {
+    for (const auto& [name, tensor] : tensors) {
+      const auto dot = name.rfind('.');
+      if (dot == std::string::npos || index.count(name.substr(0, dot)) == 0) {
+        return InvalidArgumentError("optimizer state '" + name +
+                                    "' belongs to no parameter of this model");
+      }
+    }
+  }
+  slots_ = std::move(slots);
+  return OkStatus();
+}
+
+}  // namespace colon3r::training
