@@ -28,7 +28,15 @@ endif()
 # Cyclone DDS serves the transport library (a later issue); until it exists the build only reports
 # whether it is present. OpenCV is the image/video layer of colon3r::data.
 find_package(CycloneDDS QUIET)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+# COLON3R_REQUIRE_OPENCV=OFF (the GPU machine, which has no OpenCV and whose Debian closure of
+# imgcodecs + videoio, ~230 MiB with GDAL and FFmpeg, exceeds what can be carried there) builds
+# everything but the data layer and what depends on it (pipeline, data commands, their tests).
+option(COLON3R_REQUIRE_OPENCV "Fail when OpenCV is missing (else skip colon3r::data and its users)" ON)
+if(COLON3R_REQUIRE_OPENCV)
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+else()
+  find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs videoio)
+endif()
 
 set(COLON3R_WITH_CUDA OFF)
 if(NOT COLON3R_CUDA STREQUAL "OFF")

@@ -42,6 +42,9 @@ endif()
 
 # CLI tests spawn the real `colon3r` binary; they find it through COLON3R_CLI.
 file(GLOB _cli_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
+if(NOT TARGET colon3r::pipeline)  # these drive data / pipeline commands
+  list(FILTER _cli_tests EXCLUDE REGEX "cli_(data|eval|train)[a-z_]*_test\\.cpp$")
+endif()
 if(_cli_tests)
   colon3r_add_test(integration SOURCES ${_cli_tests} DEPS colon3r::metrics colon3r::tensor
     nlohmann_json::nlohmann_json)

@@ -42,9 +42,12 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader || true
 t1=$(date +%s)
 cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCMAKE_PREFIX_PATH="$TORCH_PREFIX;$PREFIX" \
-  -DCOLON3R_CUDA=ON -DCOLON3R_BUILD_TESTS=ON "$@"
+  -DCOLON3R_CUDA=ON -DCOLON3R_BUILD_TESTS=ON -DCOLON3R_REQUIRE_OPENCV=OFF "$@"
 t2=$(date +%s)
 cmake --build "$BUILD_DIR" -j "$(nproc)"
+if [ -n "${COLON3R_GPU_BENCH:-}" ] && [ -n "${OUT:-}" ]; then
+  "$BUILD_DIR/bin/colon3r" bench-predict $COLON3R_GPU_BENCH --json "$OUT/bench-predict.json" | tee "$OUT/bench-predict.md" || true
+fi
 t3=$(date +%s)
 set +e
 ctest --test-dir "$BUILD_DIR" --output-on-failure -j 8 --timeout 600
