@@ -24,6 +24,16 @@ if(EXISTS "${_torch_include}/fmt/core.h")
   include_directories(BEFORE SYSTEM ${_shim})
   message(STATUS "LibTorch bundles fmt: using the system fmt of ${COLON3R_SYSTEM_FMT_DIR} first")
 endif()
+# The same for protobuf: the wheels also ship (older) google/protobuf headers, which shadow the
+# headers of the protobuf whose protoc generated idl/ (PROTOBUF_LONGLONG / EnsureSpace errors).
+if(EXISTS "${_torch_include}/google/protobuf/message.h")
+  list(GET Protobuf_INCLUDE_DIRS 0 _protobuf_include)
+  set(_shim ${CMAKE_BINARY_DIR}/protobuf-shim)
+  file(MAKE_DIRECTORY ${_shim}/google)
+  file(CREATE_LINK ${_protobuf_include}/google/protobuf ${_shim}/google/protobuf SYMBOLIC)
+  include_directories(BEFORE SYSTEM ${_shim})
+  message(STATUS "LibTorch bundles protobuf headers: using those of ${_protobuf_include} first")
+endif()
 
 # Cyclone DDS serves the transport library (a later issue); until it exists the build only reports
 # whether it is present. OpenCV is the image/video layer of colon3r::data.
