@@ -32,5 +32,6 @@ Command SimulateCommand();
 Command InspectCommand();
 Command TrainSourceCommand();
 Command AdaptCommand();
+Command EvalCommand();
 
 }  // namespace colon3r::cli

@@ -1,0 +1,196 @@
+// The evaluation of METHOD.md §6: a model run on every window of a WindowDataset, the six
+// ground-truth metrics (AbsRel, delta_1, pointmap L2 / p95, RPE rotation / translation) where the
+// window has ground truth, the unweighted cross-view residual CV everywhere, descriptive
+// statistics of the prediction (always; the only numbers besides CV for in-vivo windows), the
+// aggregated metrics::MetricsTable, and a report folder (Markdown, JSON, a self-contained HTML page
+// with depth strips and point-cloud snapshots, and a PLY point cloud).
+//
+//   ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> vggt, model::LoadVggt(checkpoint));
+//   ASSIGN_OR_RETURN(WindowDataset set, WindowDataset::Load(spec, {.image_size = 518}));
+//   ASSIGN_OR_RETURN(EvaluationResult result, Evaluate(*vggt, set, {.keep_predictions = 8}));
+//   std::printf("%s", result.table.ToMarkdown().c_str());
+//   RETURN_IF_ERROR(WriteEvaluationReport(result, "runs/eval/c3vd", {.checkpoint = checkpoint}));
+//
+// Conventions as everywhere: depth camera-axis z in cm, world-to-camera extrinsics [R|t] with the
+// first camera = identity, pointmaps in the first camera's frame (OpenCV axes), pixels (u, v) =
+// (column, row) with the centre of pixel (0, 0) at (0, 0).
+#pragma once
+
+#include <ATen/ATen.h>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "colon3r/core/status.hpp"
+#include "colon3r/data/window_tensors.hpp"
+#include "colon3r/metrics/report.hpp"
+#include "colon3r/model/vggt.hpp"
+#include "colon3r/pipeline/window_dataset.hpp"
+
+namespace colon3r::pipeline {
+
+struct EvalOptions {
+  // Evaluate only the first N windows of the dataset (in its order); 0 = all.
+  int64_t max_windows = 0;
+  // Compute the unweighted cross-view residual CV (METHOD.md §6) on every window, with or without
+  // ground truth. Without ground truth a window always gets CV, whatever this says (it would have
+  // no metric otherwise).
+  bool cross_view = true;
+  // Camera of CV: false = the predicted pinhole K (from the predicted field of view, METHOD.md
+  // §1); true = the window's calibrated K (data::WindowTensors::intrinsics) where the window has
+  // one, else the predicted K.
+  bool calibrated_intrinsics = false;
+  // "cpu" or "cuda": where the model runs (Evaluate moves the model there).
+  std::string device = "cpu";
+  // Keep the prediction tensors (and the window's input tensors) of the first N windows in
+  // WindowEvaluation for the report; -1 = all windows (memory: ~20 bytes per pixel and frame).
+  int64_t keep_predictions = 0;
+
+  // InvalidArgument naming the field: max_windows < 0, keep_predictions < -1, device not cpu or
+  // cuda. Unavailable for "cuda" when there is no CUDA device.
+  Status Validate() const;
+};
+
+// The prediction of one window, without batch dimension, on the CPU in float32.
+struct PredictionTensors {
+  at::Tensor depth;         // [S,H,W] camera-axis depth (cm for a metric model)
+  at::Tensor world_points;  // [S,H,W,3] pointmap in the first camera's frame
+  at::Tensor extrinsics;    // [S,3,4] world-to-camera [R|t], first camera ~ identity
+  at::Tensor intrinsics;    // [S,3,3] pinhole K (pixels); needed for CV only
+  at::Tensor depth_conf;    // [S,H,W] depth confidence (> 1); optional (report only)
+
+  // The first batch element of a model output, converted to float32 CPU tensors.
+  static PredictionTensors FromModelOutput(const model::VggtOutput& output);
+};
+
+// Statistics of a prediction that need no ground truth (METHOD.md §6, in-vivo: "descriptive
+// statistics of depth, point spread and pose"). Always computed, on the predicted tensors only.
+struct DescriptiveStats {
+  double depth_median = 0;  // median of the finite predicted depths over all frames and pixels
+  double depth_p05 = 0;     // 5th percentile of the same (numpy's linear rule)
+  double depth_p95 = 0;     // 95th percentile of the same
+  double point_spread = 0;  // mean distance of the finite predicted points to their centroid
+  double path_length = 0;   // sum over consecutive frames of || C_{i+1} - C_i ||, C = -R^T t
+  double rotation_deg = 0;  // sum over consecutive frames of the relative rotation angle, degrees
+};
+
+// DescriptiveStats of `prediction` (depth, world_points, extrinsics are read). Computed in
+// float64. InvalidArgument naming the tensor for a shape that is not [S,H,W] / [S,H,W,3] /
+// [S,3,4] or when no predicted depth is finite.
+Result<DescriptiveStats> ComputeDescriptiveStats(const PredictionTensors& prediction);
+
+struct WindowEvaluation {
+  WindowRef ref;                   // where the window comes from (ref.spec.sequence, start)
+  metrics::WindowMetrics metrics;  // window_id "<start, 4 digits>", sequence ref.spec.sequence
+  DescriptiveStats stats;
+  bool has_ground_truth = false;
+  // Kept for the first EvalOptions.keep_predictions windows only (undefined otherwise): the
+  // prediction, and the window's own tensors (images, ground truth) that the report draws.
+  PredictionTensors prediction;
+  data::WindowTensors window;
+};
+
+struct EvaluationResult {
+  std::vector<WindowEvaluation> windows;  // dataset order
+  metrics::MetricsTable table;            // one row per window
+  bool has_ground_truth = false;          // every evaluated window has ground truth
+  double seconds = 0;                     // wall time of Evaluate
+  int64_t image_width = 0, image_height = 0;
+};
+
+struct WindowEvalOptions {
+  // Compute CV (always computed when the window has no ground truth).
+  bool cross_view = true;
+  // CV with window.intrinsics (when defined) instead of prediction.intrinsics.
+  bool calibrated_intrinsics = false;
+};
+
+// The metrics of one window from a given prediction (the part of Evaluate after the model; also
+// how an oracle or another predictor is scored):
+// - with ground truth (window.has_depth() && window.has_poses()): depth AbsRel / delta_1 against
+//   window.depth WITHOUT scale alignment and the normalised pointmap L2 / p95 against
+//   window.world_points, both over the pixels with window.valid AND finite GT depth > 0; RPE of
+//   prediction.extrinsics against window.extrinsics; plus CV when options.cross_view;
+// - without ground truth: CV only.
+// CV is metrics::ComputeCrossViewResidual of prediction.depth / extrinsics / intrinsics (or the
+// window's calibrated intrinsics, see options) with window.images for the specular part of the
+// mask. A window whose CV is undefined — a degenerate predicted camera (fx not finite or <= 0),
+// no pixel of any pair passing the mask, a single frame — gets CV = NaN (logged as a warning), so
+// that it shows in the averages (JSON null) rather than aborting a whole evaluation.
+// window_id is window.start as 4 digits ("0016"), sequence window.sequence.
+// Errors: InvalidArgument naming the tensor for prediction shapes that do not match the window
+// ([S,H,W], [S,H,W,3], [S,3,4], [S,3,3]), or a window with ground truth but no world_points;
+// errors of the metric functions (e.g. no valid GT pixel) with the window as context.
+Result<metrics::WindowMetrics> EvaluateWindowPrediction(const data::WindowTensors& window,
+                                                        const PredictionTensors& prediction,
+                                                        const WindowEvalOptions& options = {});
+
+// Runs `model` on every window of `windows` (up to options.max_windows), in eval mode and without
+// gradients (the model's training flag is restored afterwards; it is moved to options.device),
+// and scores each prediction with EvaluateWindowPrediction and ComputeDescriptiveStats. Window
+// ids are the window's start frame as 4 digits, sequences ref.spec.sequence. Logs a progress line
+// per window (done / total, windows per second, ETA) on the "eval" logger.
+// Errors: options.Validate(); FailedPrecondition for an empty dataset; the model's and the
+// metrics' errors with the sequence and window as context; InvalidArgument from MetricsTable::Add
+// when windows with and without ground truth are mixed.
+Result<EvaluationResult> Evaluate(model::Vggt& model, const WindowDataset& windows,
+                                  const EvalOptions& options = {});
+
+// Means of the descriptive statistics over the windows of `result`, per sequence (first-appearance
+// order) and over all windows ("all" last).
+struct DescriptiveRow {
+  std::string sequence;  // "all" for the last row
+  int64_t windows = 0;
+  DescriptiveStats mean;
+};
+std::vector<DescriptiveRow> DescriptiveTable(const EvaluationResult& result);
+
+// The JSON of metrics.json and `colon3r eval --json`: MetricsTable::ToJson (keys abs_rel, delta1,
+// pointmap_l2, pointmap_p95, rpe_rot_deg, rpe_trans, cv — those computed — windows, sequences,
+// per_window) plus "descriptive": {depth_median, depth_p05, depth_p95, point_spread, path_length,
+// rotation_deg} (mean over windows) at the top level and in each "sequences" / "per_window" entry.
+std::string EvaluationToJson(const EvaluationResult& result, int indent = 2);
+
+// The Markdown of metrics.md and `colon3r eval`: MetricsTable::ToMarkdown, followed by a table of
+// the descriptive statistics per sequence and for all windows.
+std::string EvaluationToMarkdown(const EvaluationResult& result, int precision = 4);
+
+struct ReportOptions {
+  std::string title = "Colon3R evaluation";
+  std::string checkpoint;  // shown in the report (path of the weights)
+  std::string data;        // shown in the report (dataset root, format, protocol)
+  // Windows drawn in report.html (depth strip + point-cloud snapshot), from the first ones that
+  // kept their predictions; 0 = none.
+  int64_t image_windows = 8;
+  // Width in pixels of one tile of the depth strips (tiles are never enlarged).
+  int tile_width = 192;
+  // Size in pixels of one point-cloud snapshot.
+  int snapshot_width = 360;
+  int snapshot_height = 270;
+};
+
+// Writes the report of `result` into `dir` (created):
+//   dir/metrics.md    EvaluationToMarkdown
+//   dir/metrics.json  EvaluationToJson
+//   dir/report.html   self-contained page (inline CSS, no script): title, checkpoint, data, the
+//                     table per sequence and overall, the descriptive statistics, one row per
+//                     window, then for each drawn window its metrics, a depth strip and a
+//                     point-cloud snapshot, referenced by relative paths img/<name>.png
+//   dir/img/*.png     per drawn window: <name>_depth.png, one row per frame of
+//                     RGB | predicted depth | GT depth | |error| (TURBO; predicted and GT depth
+//                     share one range, the error has its own from 0; invalid pixels black), or
+//                     RGB | predicted depth | depth confidence without ground truth; and
+//                     <name>_cloud.png, the predicted point cloud coloured by RGB seen by an
+//                     oblique virtual camera (z-buffered splats), the GT cloud beside it when
+//                     present
+//   dir/ply/<name>_pred.ply  binary little-endian PLY (x y z float, red green blue uchar) of the
+//                     finite predicted points of the first window that kept its prediction
+// <name> is "<sequence>_<window_id>" with characters other than [A-Za-z0-9._-] replaced by '_'.
+// Every file is written atomically (temporary file + rename). Windows without kept predictions
+// are listed in the tables but not drawn. IoError naming the path when a folder or file cannot be
+// written; InvalidArgument for image_windows < 0 or non-positive image sizes.
+Status WriteEvaluationReport(const EvaluationResult& result, const std::string& dir,
+                             const ReportOptions& options = {});
+
+}  // namespace colon3r::pipeline
