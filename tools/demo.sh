@@ -1,28 +1,69 @@
 #!/usr/bin/env bash
-# The README's main command. Until the full pipeline lands (train-source -> adapt -> eval), it
-# builds everything and runs what already works end to end, leaving its files under runs/demo/:
-# simulated data of each domain (with preview.png contact sheets) and a metrics example.
+# The README's main command: on a fresh machine it sets up, builds, simulates source (phantom in
+# C3VD layout, synthetic in SimCol3D layout) and target (in-vivo video) colonoscopy, trains a tiny
+# VGGT from scratch on the source (stage 1), continues source-only (the fine-tuned baseline) and
+# adapts to the target with Colon3R (stage 2), evaluates both on held-out source and held-out
+# target windows (the simulated target has ground truth, which the adaptation never sees), and
+# prints one comparison table. Everything lands under runs/demo/.
+#
+#   bash tools/demo.sh                    # the 2-core CPU budget (configs/demo.pbtxt)
+#   COLON3R_DEMO_CONFIG=configs/demo_gpu.pbtxt bash tools/demo.sh   # the longer GPU preset
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash tools/setup.sh
-bash tools/build.sh -DCOLON3R_BUILD_TESTS=OFF
-BIN=${COLON3R_BUILD_DIR:-build}/bin/colon3r
+CONFIG=${COLON3R_DEMO_CONFIG:-configs/demo.pbtxt}
 OUT=runs/demo
-mkdir -p "$OUT"
-"$BIN" help
-"$BIN" version
-# The simulator's three domains, each in its real on-disk format, with a contact sheet.
-for spec in "phantom c3vd" "synthetic simcol3d" "invivo video"; do
-  set -- $spec
-  echo
-  echo "== colon3r simulate --domain $1 --format $2 --frames 8 --size 140x112 --preview"
-  "$BIN" simulate --domain "$1" --format "$2" --frames 8 --seed 0 --size 140x112 \
-    --out "$OUT/data/$1" --preview
-  "$BIN" inspect "$OUT/data/$1" --format "$2"
-done
-if "$BIN" help example-window >/dev/null 2>&1; then
-  "$BIN" example-window --out "$OUT/window"
-  echo
-  echo "== colon3r metrics --pred $OUT/window/pred.safetensors --gt $OUT/window/gt.safetensors"
-  "$BIN" metrics --pred "$OUT/window/pred.safetensors" --gt "$OUT/window/gt.safetensors"
+if [ -z "${COLON3R_SKIP_BUILD:-}" ]; then
+  bash tools/setup.sh
+  bash tools/build.sh -DCOLON3R_BUILD_TESTS=OFF
 fi
+BIN=${COLON3R_BUILD_DIR:-build}/bin/colon3r
+t0=$(date +%s)
+FRAMES=40
+SIZE=140x112
+
+simulate() {  # domain format split name seed
+  local dir="$OUT/data/$3/$1/$4"
+  if [ ! -e "$dir/.done" ]; then
+    "$BIN" simulate --domain "$1" --format "$2" --frames $FRAMES --seed "$5" --size $SIZE \
+      --out "$dir" $([ "$5" = 1 ] && echo --preview)
+    touch "$dir/.done"
+  fi
+}
+echo "== simulating source (phantom, synthetic) and target (invivo) data under $OUT/data"
+for s in 1 2 3; do
+  simulate phantom c3vd train "seq$s" $s
+  simulate synthetic simcol3d train "seq$s" $s
+done
+for s in 1 2 3 4; do simulate invivo video train "seq$s" $s; done
+simulate phantom c3vd heldout seq101 101
+simulate synthetic simcol3d heldout seq101 101
+simulate invivo video heldout seq101 101
+simulate invivo video heldout seq102 102
+t1=$(date +%s)
+
+echo "== stage 1: colon3r train-source --config $CONFIG"
+"$BIN" train-source --config "$CONFIG"
+echo "== baseline: colon3r adapt --config $CONFIG --mode source_only"
+"$BIN" adapt --config "$CONFIG" --mode source_only
+echo "== Colon3R: colon3r adapt --config $CONFIG --mode colon3r"
+"$BIN" adapt --config "$CONFIG" --mode colon3r
+t2=$(date +%s)
+
+echo "== evaluation on held-out windows"
+rows=()
+for ckpt in theta0 source_only colon3r; do
+  for set in "phantom c3vd" "synthetic simcol3d" "invivo video"; do
+    read -r domain format <<<"$set"
+    report="$OUT/reports/$ckpt/$domain"
+    "$BIN" eval --checkpoint "$OUT/checkpoints/$ckpt.safetensors" \
+      --data "$OUT/data/heldout/$domain" --format "$format" --out "$report" >/dev/null
+    rows+=(--row "$ckpt/$domain=$report/metrics.json")
+  done
+done
+t3=$(date +%s)
+"$BIN" compare "${rows[@]}" | tee "$OUT/table.md"
+echo
+echo "simulate $((t1 - t0)) s, train $((t2 - t1)) s, eval $((t3 - t2)) s, total $((t3 - t0)) s"
+echo "checkpoints: $OUT/checkpoints/{theta0,source_only,colon3r}.safetensors"
+echo "gate log:    $OUT/logs/colon3r.jsonl"
+echo "reports:     $OUT/reports/<checkpoint>/<domain>/report.html"

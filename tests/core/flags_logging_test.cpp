@@ -29,6 +29,14 @@ TEST(Flags, ParsesValuesSwitchesDefaultsAndPositionals) {
   EXPECT_FALSE(g.GetSwitch("json"));
 }
 
+TEST(Flags, RepeatedFlagKeepsEveryValueInOrder) {
+  const char* argv[] = {"colon3r", "compare", "--pred", "a", "--pred=b", "--pred", "c"};
+  ASSERT_OK_AND_ASSIGN(Flags f, Flags::Parse(7, argv, 2, kSpecs));
+  EXPECT_EQ(f.GetAll("pred"), (std::vector<std::string>{"a", "b", "c"}));
+  EXPECT_EQ(f.Get("pred"), "c");
+  EXPECT_TRUE(f.GetAll("frames").empty());
+}
+
 TEST(Flags, ErrorsNameTheFlag) {
   const char* unknown[] = {"c", "m", "--pred", "p", "--prd", "x"};
   EXPECT_THAT(Flags::Parse(6, unknown, 2, kSpecs),

@@ -91,5 +91,19 @@ TEST(Vggt, SkippedHeadsLeaveTheirOutputsUndefined) {
   EXPECT_FALSE(out.extrinsics.defined());
 }
 
+// A from-scratch model must start with a usable camera: with the official random init the ReLU of
+// the field of view is dead for about half the seeds (FoV 0, focal length inf, no gradient).
+TEST(Vggt, FromScratchModelsStartWithAFiniteFieldOfView) {
+  c10::NoGradGuard no_grad;
+  for (uint64_t seed = 0; seed < 6; ++seed) {
+    ASSERT_OK_AND_ASSIGN(auto model, CreateVggt(VggtConfig::Tiny(), seed));
+    const at::Tensor images = at::rand({1, 2, 3, 42, 56}, at::kFloat);
+    ASSERT_OK_AND_ASSIGN(VggtOutput out, model->Forward(images));
+    const at::Tensor fov = out.pose_enc.slice(-1, 7, 9);
+    EXPECT_TRUE((fov > 0.5).all().item<bool>()) << "seed " << seed << ": " << fov;
+    EXPECT_TRUE(at::isfinite(out.intrinsics).all().item<bool>()) << "seed " << seed;
+  }
+}
+
 }  // namespace
 }  // namespace colon3r::model

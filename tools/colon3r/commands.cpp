@@ -19,7 +19,9 @@ const std::vector<Command>& Commands() {
 #ifdef COLON3R_HAVE_PIPELINE
       TrainSourceCommand(),
       AdaptCommand(),
+      CompareCommand(),
       EvalCommand(),
+      ReliabilityCommand(),
 #endif
   };
   return commands;

@@ -32,6 +32,8 @@ Command SimulateCommand();
 Command InspectCommand();
 Command TrainSourceCommand();
 Command AdaptCommand();
+Command CompareCommand();
 Command EvalCommand();
+Command ReliabilityCommand();
 
 }  // namespace colon3r::cli

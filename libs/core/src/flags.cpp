@@ -39,6 +39,7 @@ Result<Flags> Flags::Parse(int argc, const char* const* argv, int first,
       value = argv[++i];
     }
     flags.values_[name] = *value;
+    flags.all_values_[name].push_back(*value);
   }
   for (const FlagSpec& spec : specs) {
     if (spec.required && !flags.Has(spec.name)) {
@@ -52,6 +53,11 @@ std::string Flags::Get(const std::string& name) const {
   if (auto it = values_.find(name); it != values_.end()) return it->second;
   if (auto it = defaults_.find(name); it != defaults_.end()) return it->second;
   return "";
+}
+
+std::vector<std::string> Flags::GetAll(const std::string& name) const {
+  if (auto it = all_values_.find(name); it != all_values_.end()) return it->second;
+  return {};
 }
 
 Result<double> Flags::GetDouble(const std::string& name) const {

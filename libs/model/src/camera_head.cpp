@@ -1,5 +1,7 @@
 #include "colon3r/model/camera_head.hpp"
 
+#include <c10/core/GradMode.h>
+
 namespace colon3r::model {
 
 CameraHead::CameraHead(const VggtConfig& config, const at::TensorOptions& options)
@@ -29,6 +31,12 @@ CameraHead::CameraHead(const VggtConfig& config, const at::TensorOptions& option
 }
 
 void CameraHead::ResetParameters(at::Generator& /*generator*/) { empty_pose_tokens_.zero_(); }
+
+void CameraHead::SetInitialFieldOfView(double radians) {
+  c10::NoGradGuard no_grad;
+  pose_branch_->fc2().weight().slice(0, 7, 9).zero_();
+  pose_branch_->fc2().bias().slice(0, 7, 9).fill_(radians / kDefaultIterations);
+}
 
 std::vector<at::Tensor> CameraHead::Forward(const at::Tensor& last_tokens,
                                             int64_t iterations) const {

@@ -64,7 +64,12 @@ Vggt::Vggt(const VggtConfig& config, const at::TensorOptions& options)
                                 std::make_shared<DptHead>(config, 2, DptActivation::kExp, options));
 }
 
-void Vggt::ResetParameters(uint64_t seed) { ResetAllParameters(*this, seed); }
+void Vggt::ResetParameters(uint64_t seed) {
+  ResetAllParameters(*this, seed);
+  // [choice] A from-scratch camera head starts at a 90-degree field of view (about that of
+  // colonoscopes) instead of a random, possibly dead-ReLU one.
+  camera_head_->SetInitialFieldOfView(kInitialFieldOfViewRadians);
+}
 
 at::ScalarType Vggt::dtype() const {
   return aggregator_->patch_embed().parameters()[0].scalar_type();

@@ -6,7 +6,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
+#include <filesystem>
 #include <limits>
 #include <string_view>
 #include <vector>
@@ -188,6 +190,80 @@ cv::Mat RenderPointCloud(const at::Tensor& points, const at::Tensor& colors, int
     }
   }
   return image;
+}
+
+void Text(cv::Mat* image, const std::string& text, cv::Point origin, double scale,
+          const cv::Scalar& color) {
+  cv::putText(*image, text, origin, cv::FONT_HERSHEY_SIMPLEX, scale, color, 1, cv::LINE_AA);
+}
+
+cv::Mat ColorBar(int height, int width, int bar_width, double lo, double hi, int colormap,
+                 int ticks, const cv::Scalar& background) {
+  height = std::max(height, 2);
+  bar_width = std::clamp(bar_width, 1, std::max(1, width));
+  cv::Mat bar(height, std::max(width, bar_width), CV_8UC3, background);
+  cv::Mat ramp(height, 1, CV_8UC1);
+  for (int r = 0; r < height; ++r) {
+    const double t = static_cast<double>(height - 1 - r) / (height - 1);
+    ramp.at<uint8_t>(r) = static_cast<uint8_t>(std::lround(255.0 * t));
+  }
+  cv::Mat colored;
+  cv::applyColorMap(ramp, colored, colormap);
+  cv::resize(colored, bar(cv::Rect(0, 0, bar_width, height)), cv::Size(bar_width, height), 0, 0,
+             cv::INTER_NEAREST);
+  ticks = std::max(ticks, 2);
+  const cv::Scalar ink(235, 235, 235);
+  for (int k = 0; k < ticks; ++k) {
+    const double t = static_cast<double>(k) / (ticks - 1);
+    const int y = static_cast<int>(std::lround((height - 1) * (1.0 - t)));
+    cv::line(bar, cv::Point(bar_width, y), cv::Point(bar_width + 3, y), ink, 1);
+    const int baseline = std::clamp(y + 4, 9, height - 1);
+    Text(&bar, FormatNumber(lo + t * (hi - lo), hi - lo >= 10 ? 0 : (hi - lo >= 1 ? 1 : 2)),
+         cv::Point(bar_width + 5, baseline), 0.35, ink);
+  }
+  return bar;
+}
+
+std::string FormatNumber(double value, int precision) {
+  if (std::isnan(value)) return "nan";
+  if (std::isinf(value)) return value > 0 ? "inf" : "-inf";
+  char buffer[64];
+  std::snprintf(buffer, sizeof(buffer), "%.*f", precision, value);
+  return buffer;
+}
+
+std::string HtmlEscape(const std::string& text) {
+  std::string out;
+  out.reserve(text.size());
+  for (char c : text) {
+    switch (c) {
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      case '\'':
+        out += "&#39;";
+        break;
+      default:
+        out += c;
+    }
+  }
+  return out;
+}
+
+Status MakeDirs(const std::string& path) {
+  std::error_code ec;
+  std::filesystem::create_directories(path, ec);
+  if (ec) return IoError("cannot create folder '" + path + "': " + ec.message());
+  return OkStatus();
 }
 
 Status WritePng(const cv::Mat& image, const std::string& path) {

@@ -36,6 +36,25 @@ double MaskedPercentile(const at::Tensor& values, const at::Tensor& mask, double
 cv::Mat RenderPointCloud(const at::Tensor& points, const at::Tensor& colors, int width, int height,
                          const at::Tensor& path = at::Tensor());
 
+// Plain text (no outline) with its baseline-left corner at `origin`, FONT_HERSHEY_SIMPLEX.
+void Text(cv::Mat* image, const std::string& text, cv::Point origin, double scale,
+          const cv::Scalar& color = cv::Scalar(235, 235, 235));
+
+// A vertical colour bar `height` pixels high: a `bar_width`-pixel strip of `colormap` with `hi`
+// at the top and `lo` at the bottom, and `ticks` (>= 2) evenly spaced labelled ticks to its right,
+// on `background`; the image is `width` pixels wide.
+cv::Mat ColorBar(int height, int width, int bar_width, double lo, double hi, int colormap,
+                 int ticks, const cv::Scalar& background);
+
+// `value` with `precision` decimals; "nan", "inf", "-inf" for non-finite values.
+std::string FormatNumber(double value, int precision = 4);
+
+// `text` with & < > " ' replaced by their HTML entities.
+std::string HtmlEscape(const std::string& text);
+
+// Creates `path` and its parents; IoError naming the path when that fails.
+Status MakeDirs(const std::string& path);
+
 // PNG-encodes `image` and writes it atomically. Internal when encoding fails, IoError naming the
 // path when writing does.
 Status WritePng(const cv::Mat& image, const std::string& path);

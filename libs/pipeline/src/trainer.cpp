@@ -476,6 +476,7 @@ Result<TrainResult> TrainSource(const config::Colon3rConfig& config, const Train
     }
   }
   result.resumed_from = first;
+  result.updates_done = first;  // a finished run started again does no update
   ASSIGN_OR_RETURN(RunLog run_log, RunLog::Open(result.log_path, first));
   log->info("train-source windows={} params={} trainable={} from_scratch={} updates={} "
             "peak_lr={} size={} device={}",
@@ -626,6 +627,7 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
                          std::to_string(first));
   }
   result.resumed_from = first;
+  result.updates_done = first;  // a finished run started again does no update
   ASSIGN_OR_RETURN(RunLog run_log, RunLog::Open(result.log_path, first));
   log->info("adapt mode={} init={} source_windows={} target_windows={} updates={} M_s={} K_h={} "
             "peak_lr={} lora_rank={} lora_blocks={} device={}",

@@ -31,6 +31,9 @@ class Flags {
   bool Has(const std::string& name) const { return values_.count(name) > 0; }
   // The value given, else the declared default ("" when none).
   std::string Get(const std::string& name) const;
+  // Every value given for a flag that may repeat ("--row a --row b"), in order; Get() returns the
+  // last one.
+  std::vector<std::string> GetAll(const std::string& name) const;
   Result<double> GetDouble(const std::string& name) const;
   Result<long long> GetInt(const std::string& name) const;
   bool GetSwitch(const std::string& name) const { return Has(name); }
@@ -41,6 +44,7 @@ class Flags {
 
  private:
   std::map<std::string, std::string> values_;
+  std::map<std::string, std::vector<std::string>> all_values_;
   std::map<std::string, std::string> defaults_;
   std::vector<std::string> positional_;
 };

@@ -25,6 +25,12 @@ class CameraHead : public torch::nn::Module, public Initializable {
   std::vector<at::Tensor> Forward(const at::Tensor& last_tokens,
                                   int64_t iterations = kDefaultIterations) const;
   void ResetParameters(at::Generator& generator) override;
+  // From-scratch initialisation only: zeroes the field-of-view rows (7, 8) of the pose branch's
+  // output layer and sets their bias so that the default refinement starts at `radians` (each of the
+  // kDefaultIterations deltas adds radians / kDefaultIterations). The FoV is activated by a ReLU;
+  // with a random bias it starts at 0 for about half the seeds (dead ReLU: infinite focal length,
+  // no gradient). The pretrained checkpoint is never touched by this.
+  void SetInitialFieldOfView(double radians);
   const std::vector<std::shared_ptr<Block>>& trunk() const { return trunk_; }
 
  private:

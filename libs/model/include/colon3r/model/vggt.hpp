@@ -57,13 +57,16 @@ struct VggtForwardOptions {
 
 class Vggt : public torch::nn::Module {
  public:
+  static constexpr double kInitialFieldOfViewRadians = 1.5707963267948966;  // 90 degrees
+
   // Builds the network for a valid `config` (COLON3R_CHECKs Validate()) with parameters
   // allocated by `options` (float32 CPU by default; the meta device gives shapes only) and
   // UNINITIALISED: call ResetParameters(seed) or load weights (checkpoint.hpp).
   explicit Vggt(const VggtConfig& config, const at::TensorOptions& options = {});
 
   // Deterministic random initialisation (PyTorch defaults, DINO trunc-normal linears,
-  // LayerScale 1.0 / 0.01, near-zero tokens) for training from scratch.
+  // LayerScale 1.0 / 0.01, near-zero tokens) for training from scratch; the camera head starts at
+  // a field of view of kInitialFieldOfViewRadians (CameraHead::SetInitialFieldOfView).
   void ResetParameters(uint64_t seed);
 
   // images: [B,S,3,H,W] or [S,3,H,W] (B = 1), RGB in [0,1], floating (converted to the

@@ -1,0 +1,264 @@
+// `colon3r reliability --data DIR --format F [--start N] [--window-frames T] [--teacher W]
+//  [--student W] [--config FILE] [--image-size N] [--intrinsics predicted|calibrated] --out DIR`:
+// the METHOD.md §5 reliability of one window rendered for inspection
+// (pipeline::WriteReliabilityReport: one PNG grid per pixel term, pairs.png, frames.png,
+// summary.json, index.html). The teacher is a checkpoint's prediction (depth, depth confidence,
+// extrinsics, intrinsics) or, without --teacher, the window's ground truth
+// (pipeline::GroundTruthAsTeacher: depth with unlabelled pixels set to their frame's largest depth,
+// relative extrinsics, calibrated pinhole K, no confidence); the student depth is --student's
+// prediction or the teacher depth. Prints a short summary on stdout; logs go to stderr.
+#include <c10/core/GradMode.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <string>
+
+#include "colon3r/core/config.hpp"
+#include "colon3r/core/logging.hpp"
+#include "colon3r/data/windows.hpp"
+#include "colon3r/idl/colon3r_config.pb.h"
+#include "colon3r/model/checkpoint.hpp"
+#include "colon3r/pipeline/evaluation.hpp"
+#include "colon3r/pipeline/reliability_report.hpp"
+#include "colon3r/pipeline/window_dataset.hpp"
+#include "colon3r/reliability/options.hpp"
+#include "colon3r/reliability/reliability.hpp"
+#include "commands.hpp"
+
+namespace colon3r::cli {
+namespace {
+
+namespace fs = std::filesystem;
+
+// The integer value of --name, at least `min`.
+Result<int64_t> IntAtLeast(const Flags& flags, const std::string& name, long long min) {
+  auto value = flags.GetInt(name);
+  if (!value.ok()) return value.status().WithContext("--" + name);
+  if (*value < min) {
+    return InvalidArgumentError("--" + name + " " + std::to_string(*value) +
+                                ": must be >= " + std::to_string(min));
+  }
+  return static_cast<int64_t>(*value);
+}
+
+Result<std::shared_ptr<model::Vggt>> LoadModel(const Flags& flags, const std::string& flag) {
+  const std::string path = flags.Get(flag);
+  auto vggt = model::LoadVggt(path, at::kFloat);
+  if (!vggt.ok()) return vggt.status().WithContext("--" + flag + " " + path);
+  (*vggt)->eval();
+  return *vggt;
+}
+
+Result<pipeline::PredictionTensors> Predict(model::Vggt& vggt, const data::WindowTensors& window,
+                                            const std::string& flag) {
+  c10::NoGradGuard no_grad;
+  auto output = vggt.Forward(window.images.unsqueeze(0));
+  if (!output.ok()) return output.status().WithContext("--" + flag + " prediction");
+  return pipeline::PredictionTensors::FromModelOutput(*output);
+}
+
+// The window at --start of the first sequence under --data, or the first window of the dataset.
+Result<data::WindowTensors> LoadTheWindow(const Flags& flags, data::DatasetFormat format,
+                                          int64_t window_frames,
+                                          const data::PrepareOptions& prepare) {
+  const std::string root = flags.Get("data");
+  if (!flags.Has("start")) {
+    pipeline::DatasetSpec spec;
+    spec.format = format;
+    spec.root = root;
+    spec.window_frames = window_frames;
+    spec.max_windows = 1;
+    auto set = pipeline::WindowDataset::Load(spec, prepare);
+    if (!set.ok()) return set.status().WithContext("--data " + root);
+    return set->window(0);
+  }
+  ASSIGN_OR_RETURN(const int64_t start, IntAtLeast(flags, "start", 0));
+  auto sequences = pipeline::DiscoverSequences(format, root);
+  if (!sequences.ok()) return sequences.status().WithContext("--data " + root);
+  const std::string& path = sequences->front();
+  auto seq = data::ReadDataset(format, path, {start, window_frames});
+  if (!seq.ok()) {
+    return seq.status().WithContext("--data " + path + " --start " + std::to_string(start));
+  }
+  if (static_cast<int64_t>(seq->size()) != window_frames) {
+    return OutOfRangeError("--start " + std::to_string(start) + ": sequence '" + path + "' has " +
+                           std::to_string(seq->size()) + " frames from there, " +
+                           std::to_string(window_frames) + " needed (--window-frames)");
+  }
+  std::error_code ec;
+  const fs::path relative = fs::relative(path, root, ec);
+  seq->name = ec || relative.empty() || relative == "." ? fs::path(path).filename().string()
+                                                        : relative.string();
+  auto window = data::PrepareWindow(*seq, prepare, start);
+  if (!window.ok()) return window.status().WithContext("--data " + path);
+  return *window;
+}
+
+Status RunReliability(const Flags& flags) {
+  auto log = GetLogger("reliability");
+  auto format = data::ParseDatasetFormat(flags.Get("format"));
+  if (!format.ok()) return format.status().WithContext("--format");
+  ASSIGN_OR_RETURN(const int64_t window_frames, IntAtLeast(flags, "window-frames", 2));
+  const std::string intrinsics = flags.Get("intrinsics");
+  if (intrinsics != "predicted" && intrinsics != "calibrated") {
+    return InvalidArgumentError("--intrinsics '" + intrinsics +
+                                "': expected predicted or calibrated");
+  }
+
+  reliability::ReliabilityOptions options;
+  if (flags.Has("config")) {
+    config::Colon3rConfig config;
+    Status loaded = LoadConfig(flags.Get("config"), &config);
+    if (!loaded.ok()) return loaded.WithContext("--config");
+    options = reliability::ReliabilityOptions::FromConfig(config.reliability());
+  }
+  if (Status valid = options.Validate(); !valid.ok()) return valid.WithContext("--config");
+
+  std::shared_ptr<model::Vggt> teacher_model, student_model;
+  if (flags.Has("teacher")) {
+    ASSIGN_OR_RETURN(teacher_model, LoadModel(flags, "teacher"));
+  }
+  if (flags.Has("student")) {
+    ASSIGN_OR_RETURN(student_model, LoadModel(flags, "student"));
+  }
+  const model::Vggt* first = teacher_model ? teacher_model.get() : student_model.get();
+  int64_t image_size = first ? first->config().img_size : data::PrepareOptions().image_size;
+  if (flags.Has("image-size")) {
+    ASSIGN_OR_RETURN(image_size, IntAtLeast(flags, "image-size", 14));
+  }
+  const int64_t patch = first ? first->config().patch_size : data::PrepareOptions().patch_size;
+  for (const auto& [flag, m] :
+       {std::pair{"teacher", teacher_model.get()}, std::pair{"student", student_model.get()}}) {
+    if (m != nullptr && image_size % m->config().patch_size != 0) {
+      return InvalidArgumentError("--image-size " + std::to_string(image_size) +
+                                  ": must be a multiple of the --" + flag + " patch_size " +
+                                  std::to_string(m->config().patch_size));
+    }
+  }
+  if (image_size % patch != 0) {
+    return InvalidArgumentError("--image-size " + std::to_string(image_size) +
+                                ": must be a multiple of the patch size " + std::to_string(patch));
+  }
+  data::PrepareOptions prepare;
+  prepare.image_size = static_cast<int>(image_size);
+  prepare.patch_size = static_cast<int>(patch);
+  ASSIGN_OR_RETURN(const data::WindowTensors window,
+                   LoadTheWindow(flags, *format, window_frames, prepare));
+
+  reliability::WindowGeometry geometry;
+  std::string teacher_name = "ground truth";
+  if (teacher_model) {
+    ASSIGN_OR_RETURN(const pipeline::PredictionTensors p,
+                     Predict(*teacher_model, window, "teacher"));
+    geometry.depth = p.depth;
+    geometry.depth_conf = p.depth_conf;
+    geometry.extrinsics = p.extrinsics;
+    geometry.intrinsics = p.intrinsics;
+    teacher_name = flags.Get("teacher");
+  } else {
+    auto gt = pipeline::GroundTruthAsTeacher(window);
+    if (!gt.ok()) {
+      return gt.status().WithContext("--data " + flags.Get("data") +
+                                     " (without --teacher the ground truth is the teacher)");
+    }
+    geometry = gt->geometry;
+    if (gt->filled_pixels > 0) {
+      teacher_name += " (" + std::to_string(gt->filled_pixels) +
+                      " unlabelled depth pixels set to their frame's largest depth)";
+    }
+  }
+  if (intrinsics == "calibrated") {
+    if (!window.intrinsics.defined()) {
+      return FailedPreconditionError("--intrinsics calibrated: the window of --data " +
+                                     flags.Get("data") + " has no pinhole camera");
+    }
+    geometry.intrinsics = window.intrinsics;
+    teacher_name += " (calibrated K)";
+  }
+  at::Tensor student_depth = geometry.depth;
+  std::string student_name = "teacher depth";
+  if (student_model) {
+    ASSIGN_OR_RETURN(const pipeline::PredictionTensors p,
+                     Predict(*student_model, window, "student"));
+    student_depth = p.depth;
+    student_name = flags.Get("student");
+  }
+
+  auto teacher = reliability::ComputeTeacherReliability(window.images, geometry, options);
+  if (!teacher.ok()) {
+    return teacher.status().WithContext(teacher_model ? "--teacher" : "ground-truth teacher");
+  }
+  ASSIGN_OR_RETURN(const reliability::Reliability rel,
+                   reliability::CombineWithStudent(*teacher, student_depth, options));
+
+  pipeline::ReliabilityReportOptions report;
+  report.data = flags.Get("data") + " (" + data::DatasetFormatName(*format) + ")";
+  report.teacher = teacher_name;
+  report.student = student_name;
+  const std::string out = flags.Get("out");
+  if (Status written = pipeline::WriteReliabilityReport(window, rel, out, report); !written.ok()) {
+    return written.WithContext("--out " + out);
+  }
+
+  std::printf("window: %s from frame %lld, %lld frames of %lldx%lld px, %lld pairs\n",
+              window.sequence.c_str(), static_cast<long long>(window.start),
+              static_cast<long long>(window.frames()), static_cast<long long>(window.width()),
+              static_cast<long long>(window.height()),
+              static_cast<long long>(window.frames() * (window.frames() - 1)));
+  std::printf("teacher: %s\nstudent: %s\n", teacher_name.c_str(), student_name.c_str());
+  std::printf("w_seq: %d (c_img %d, c_geo %d, rho_n %.4f, h_pair pass %.1f%%)\n", rel.w_seq ? 1 : 0,
+              rel.c_img ? 1 : 0, rel.c_geo ? 1 : 0, rel.rho_n, 100.0 * rel.pair_pass_fraction);
+  std::printf("reason: %s\n", rel.reason.empty() ? "-" : rel.reason.c_str());
+  std::printf("S_k: %.6f\n", rel.mean_weight);
+  std::printf("means:");
+  for (const auto& [name, mean] : pipeline::TermMeans(rel)) {
+    std::printf(" %s %.4f", name.c_str(), mean);
+  }
+  std::printf("\nreport: %s\n", (fs::path(out) / "index.html").string().c_str());
+  std::fflush(stdout);
+  log->info("reliability data={} window={}@{} w_seq={} S_k={:.6f} out={}", flags.Get("data"),
+            window.sequence, window.start, rel.w_seq, rel.mean_weight, out);
+  return OkStatus();
+}
+
+}  // namespace
+
+Command ReliabilityCommand() {
+  return {
+      "reliability",
+      "render every reliability term of one window (METHOD.md §5: w_seq, w_pair, w_pix and its "
+      "factors) as PNGs with a JSON summary and an HTML page",
+      "colon3r reliability --data DIR --format c3vd|simcol3d|video --out DIR [--start N] "
+      "[--window-frames T] [--teacher W.safetensors] [--student W.safetensors] [--config FILE] "
+      "[--image-size N] [--intrinsics predicted|calibrated]",
+      {
+          {"data", "dataset root: a sequence or a folder of sequences", false, true, ""},
+          {"format", "dataset layout: c3vd, simcol3d or video", false, true, ""},
+          {"out", "report folder (<term>.png, pairs.png, frames.png, summary.json, index.html)",
+           false, true, ""},
+          {"start",
+           "first frame of the window in the first sequence under --data (default: the first "
+           "window of the dataset)",
+           false, false, ""},
+          {"window-frames", "frames per window S", false, false, "8"},
+          {"teacher",
+           "VGGT weights whose prediction is the teacher (default: the window's ground truth)",
+           false, false, ""},
+          {"student", "VGGT weights whose depth is the student's (default: the teacher depth)",
+           false, false, ""},
+          {"config", "Colon3R config file whose `reliability` section sets the options", false,
+           false, ""},
+          {"image-size",
+           "input width in pixels (default: the teacher's or student's img_size, else 518)", false,
+           false, ""},
+          {"intrinsics",
+           "teacher camera: predicted (the teacher's K, or the ground truth's) or calibrated (the "
+           "dataset's pinhole camera)",
+           false, false, "predicted"},
+      },
+      &RunReliability};
+}
+
+}  // namespace colon3r::cli
