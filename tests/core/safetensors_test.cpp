@@ -250,6 +250,20 @@ TEST(SafetensorsWrite, RejectsDuplicateNamesAndKeepsThePreviousFile) {
   EXPECT_TRUE(file.Contains("a"));
 }
 
+TEST(RemoveTree, RemovesNestedFilesAndLinksWithoutFollowingThem) {
+  TempDir dir;
+  const std::filesystem::path root = std::filesystem::path(dir.path()) / "tree";
+  const std::filesystem::path keep = std::filesystem::path(dir.path()) / "keep.txt";
+  std::filesystem::create_directories(root / "a" / "b");
+  ASSERT_OK(WriteFileAtomically((root / "a" / "b" / "f.txt").string(), "x"));
+  ASSERT_OK(WriteFileAtomically(keep.string(), "kept"));
+  std::filesystem::create_symlink(keep, root / "link");
+  ASSERT_OK(RemoveTree(root.string()));
+  EXPECT_FALSE(std::filesystem::exists(root));
+  EXPECT_TRUE(std::filesystem::exists(keep));  // the link's target survives
+  EXPECT_OK(RemoveTree(root.string()));         // missing: nothing to do
+}
+
 TEST(AtomicFile, FailedProducerLeavesTheOldContentAndNoTemporary) {
   TempDir dir;
   const std::string path = dir.File("ckpt.bin");

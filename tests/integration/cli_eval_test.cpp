@@ -94,7 +94,7 @@ TEST_F(CliEvalTest, PrintsTheMarkdownTableByDefault) {
 }
 
 TEST_F(CliEvalTest, WithoutGroundTruthReportsOnlyCv) {
-  fs::remove_all(fs::path(data_) / "seq_a" / "gt");
+  ASSERT_OK(RemoveTree((fs::path(data_) / "seq_a" / "gt").string()));
   const CommandResult r = RunCommand(Cli(EvalArgs() + " --json"));
   ASSERT_EQ(r.exit_code, 0) << RunCommand(Cli(EvalArgs() + " --json"), true).output;
   const nlohmann::json json = nlohmann::json::parse(r.output);

@@ -238,7 +238,7 @@ class CliMetricsTest : public ::testing::Test {
     std::filesystem::create_directories(dir_);
     std::tie(gt_, pred_) = MakeWindows(20261212);
   }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
+  void TearDown() override { (void)RemoveTree(dir_.string()); }
 
   std::string Path(const std::string& name) const { return (dir_ / name).string(); }
 

@@ -146,7 +146,7 @@ TEST_F(EvaluationTest, MaxWindowsLimitsTheWindowsEvaluated) {
 }
 
 TEST_F(EvaluationTest, WithoutGroundTruthGivesOnlyCvAndDescriptiveStatistics) {
-  fs::remove_all(fs::path(dir_.path()) / "seq_a" / data::kVideoGroundTruthDir);
+  ASSERT_OK(RemoveTree((fs::path(dir_.path()) / "seq_a" / data::kVideoGroundTruthDir).string()));
   ASSERT_OK_AND_ASSIGN(const WindowDataset windows, LoadWindows(dir_.path()));
   ASSERT_EQ(windows.size(), 2);
   ASSERT_FALSE(windows.has_ground_truth());

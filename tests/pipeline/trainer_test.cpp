@@ -451,7 +451,7 @@ TEST_F(TrainerTest, MissingSourceDataIsAnInvalidArgumentNamingDataSource) {
 TEST_F(TrainerTest, UnlabeledSourceDataIsRefused) {
   Simulate("synthetic", data::DatasetFormat::kVideo, 4, data_ + "/video/seq_a");
   ASSERT_FALSE(HasFatalFailure());
-  fs::remove_all(data_ + "/video/seq_a/gt");
+  ASSERT_OK(RemoveTree(data_ + "/video/seq_a/gt"));
   config::Colon3rConfig c = Config(dir_.File("a"));
   c.mutable_data()->clear_source();
   config::DatasetConfig* video = c.mutable_data()->add_source();

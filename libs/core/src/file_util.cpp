@@ -1,11 +1,13 @@
 #include "colon3r/core/file_util.hpp"
 
 #include <fcntl.h>
+#include <ftw.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 
@@ -72,6 +74,25 @@ Result<std::string> ReadFileToString(const std::string& path) {
   out << in.rdbuf();
   if (in.bad()) return IoError(path + ": read failed");
   return out.str();
+}
+
+namespace {
+int RemoveEntry(const char* path, const struct stat* /*st*/, int /*flag*/, struct FTW* /*ftw*/) {
+  return std::remove(path) == 0 ? 0 : errno;
+}
+}  // namespace
+
+Status RemoveTree(const std::string& path) {
+  struct stat st;
+  if (::lstat(path.c_str(), &st) != 0) {
+    if (errno == ENOENT) return OkStatus();
+    return IoError("cannot stat '" + path + "': " + std::strerror(errno));
+  }
+  const int rc = ::nftw(path.c_str(), RemoveEntry, 16, FTW_DEPTH | FTW_PHYS);
+  if (rc != 0) {
+    return IoError("cannot remove '" + path + "': " + std::strerror(rc > 0 ? rc : errno));
+  }
+  return OkStatus();
 }
 
 }  // namespace colon3r

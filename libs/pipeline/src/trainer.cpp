@@ -505,7 +505,7 @@ Result<TrainResult> TrainSource(const config::Colon3rConfig& config, const Train
                                  {}, std::nullopt));
     }
     result.updates_done = k;
-    if (stop) {
+    if (stop && k < total) {
       log->info("stopped after update {} (state {})", k, result.state_path);
       result.seconds = progress.Elapsed();
       return result;
@@ -775,7 +775,7 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
                                          : std::nullopt));
     }
     result.updates_done = k;
-    if (stop) {
+    if (stop && k < total) {
       log->info("stopped after update {} (state {})", k, result.state_path);
       break;
     }

@@ -34,4 +34,10 @@ Status WriteFileAtomically(const std::string& path, std::string_view content);
 // Reads a whole file.
 Result<std::string> ReadFileToString(const std::string& path);
 
+// Deletes `path` and everything below it (symbolic links are removed, not followed); OK when it
+// does not exist; IoError naming the entry that cannot be removed. Use it instead of
+// std::filesystem::remove_all: the libtorch.so of LibTorch 2.x wheels exports its own
+// std::filesystem::remove_all, which the dynamic linker binds first and which crashes.
+Status RemoveTree(const std::string& path);
+
 }  // namespace colon3r

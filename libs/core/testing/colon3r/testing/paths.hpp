@@ -2,6 +2,8 @@
 #pragma once
 
 #include <gtest/gtest.h>
+
+#include "colon3r/core/file_util.hpp"
 #include <unistd.h>
 
 #include <cstdlib>
@@ -31,12 +33,11 @@ class TempDir {
       if (c == '/') c = '_';
     }
     path_ = std::filesystem::temp_directory_path() / (name + "-" + std::to_string(::getpid()));
-    std::filesystem::remove_all(path_);
+    (void)RemoveTree(path_.string());
     std::filesystem::create_directories(path_);
   }
   ~TempDir() {
-    std::error_code ignored;
-    std::filesystem::remove_all(path_, ignored);
+    (void)RemoveTree(path_.string());
   }
   TempDir(const TempDir&) = delete;
   TempDir& operator=(const TempDir&) = delete;
