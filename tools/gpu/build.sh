@@ -50,7 +50,7 @@ if [ -n "${COLON3R_GPU_BENCH:-}" ] && [ -n "${OUT:-}" ]; then
 fi
 t3=$(date +%s)
 set +e
-ctest --test-dir "$BUILD_DIR" --output-on-failure -j 8 --timeout 600
+ctest --test-dir "$BUILD_DIR" --output-on-failure -j "$(nproc)" --timeout 600
 rc=$?
 set -e
 t4=$(date +%s)
