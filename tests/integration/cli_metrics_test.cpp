@@ -19,6 +19,7 @@
 #include <utility>
 #include <vector>
 
+#include "colon3r/core/file_util.hpp"
 #include "colon3r/tensor/tensor_io.hpp"
 #include "colon3r/testing/command.hpp"
 #include "colon3r/testing/status_matchers.hpp"
@@ -238,7 +239,7 @@ class CliMetricsTest : public ::testing::Test {
     std::filesystem::create_directories(dir_);
     std::tie(gt_, pred_) = MakeWindows(20261212);
   }
-  void TearDown() override { (void)RemoveTree(dir_.string()); }
+  void TearDown() override { (void)::colon3r::RemoveTree(dir_.string()); }
 
   std::string Path(const std::string& name) const { return (dir_ / name).string(); }
 
