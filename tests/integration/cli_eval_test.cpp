@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "colon3r/core/file_util.hpp"
 #include "colon3r/testing/command.hpp"
 #include "colon3r/testing/paths.hpp"
 
@@ -94,7 +95,7 @@ TEST_F(CliEvalTest, PrintsTheMarkdownTableByDefault) {
 }
 
 TEST_F(CliEvalTest, WithoutGroundTruthReportsOnlyCv) {
-  ASSERT_OK(RemoveTree((fs::path(data_) / "seq_a" / "gt").string()));
+  ASSERT_TRUE(::colon3r::RemoveTree((fs::path(data_) / "seq_a" / "gt").string()).ok());
   const CommandResult r = RunCommand(Cli(EvalArgs() + " --json"));
   ASSERT_EQ(r.exit_code, 0) << RunCommand(Cli(EvalArgs() + " --json"), true).output;
   const nlohmann::json json = nlohmann::json::parse(r.output);
