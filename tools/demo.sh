@@ -7,7 +7,8 @@
 # prints one comparison table. Everything lands under runs/demo/.
 #
 #   bash tools/demo.sh                    # the 2-core CPU budget (configs/demo.pbtxt)
-#   COLON3R_DEMO_CONFIG=configs/demo_gpu.pbtxt bash tools/demo.sh   # the longer GPU preset
+#   COLON3R_DEMO_CONFIG=configs/demo_gpu.pbtxt COLON3R_DEMO_SIZE=280x224 bash tools/demo.sh
+#                                         # the longer GPU preset (a CUDA build with OpenCV)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CONFIG=${COLON3R_DEMO_CONFIG:-configs/demo.pbtxt}
@@ -19,7 +20,7 @@ fi
 BIN=${COLON3R_BUILD_DIR:-build}/bin/colon3r
 t0=$(date +%s)
 FRAMES=40
-SIZE=140x112
+SIZE=${COLON3R_DEMO_SIZE:-140x112}
 
 simulate() {  # domain format split name seed
   local dir="$OUT/data/$3/$1/$4"
