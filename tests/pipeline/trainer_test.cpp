@@ -439,6 +439,16 @@ TEST(AdaptModeTest, AnUnknownModeIsAnInvalidArgumentNamingTheField) {
   EXPECT_EQ(AdaptationRunName("source_only"), "source_only");
 }
 
+TEST(AdaptModeTest, AnUnknownTargetCameraIsAnInvalidArgumentNamingTheField) {
+  TempDir dir;
+  config::Colon3rConfig c;
+  c.mutable_run()->set_dir(dir.File("run"));
+  c.mutable_adaptation()->set_target_camera("fisheye");
+  EXPECT_THAT(Adapt(c).status(),
+              StatusIs(StatusCode::kInvalidArgument,
+                       AllOf(HasSubstr("adaptation.target_camera"), HasSubstr("fisheye"))));
+}
+
 // ---------------------------------------------------------------- configuration errors
 
 TEST_F(TrainerTest, MissingSourceDataIsAnInvalidArgumentNamingDataSource) {

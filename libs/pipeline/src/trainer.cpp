@@ -536,6 +536,12 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
   training::GateOptions gate_options = training::GateOptions::FromConfig(ac.gate());
   gate_options.apply_gate = mode.gate;  // "ema": every update after K_h is accepted
   RETURN_IF_ERROR(gate_options.Validate());
+  const std::string& target_camera = ac.target_camera();
+  if (target_camera != "predicted" && target_camera != "calibrated") {
+    return InvalidArgumentError("adaptation.target_camera = \"" + target_camera +
+                                "\": expected predicted or calibrated");
+  }
+  const bool calibrated_target = target_camera == "calibrated";
   const reliability::ReliabilityOptions rel_options =
       reliability::ReliabilityOptions::FromConfig(config.reliability());
   RETURN_IF_ERROR(rel_options.Validate());
@@ -566,6 +572,16 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
     ASSIGN_OR_RETURN(target, LoadDatasets(t, "data.target", config.window().frames(), image_size,
                                           static_cast<int>(theta0_config.patch_size)));
     target.DropGroundTruth();  // the adaptation never sees target labels
+    if (calibrated_target) {
+      for (int64_t i = 0; i < target.size(); ++i) {
+        if (!target.window(i).intrinsics.defined()) {
+          return InvalidArgumentError(
+              "adaptation.target_camera = \"calibrated\": target window " +
+              target.window(i).sequence + "@" + std::to_string(target.window(i).start) +
+              " has no pinhole calibration (camera_intrinsics.txt)");
+        }
+      }
+    }
   }
 
   // Student, teacher (copies of Theta_0 with the same fresh adapters) and the frozen reference.
@@ -630,9 +646,10 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
   result.updates_done = first;  // a finished run started again does no update
   ASSIGN_OR_RETURN(RunLog run_log, RunLog::Open(result.log_path, first));
   log->info("adapt mode={} init={} source_windows={} target_windows={} updates={} M_s={} K_h={} "
-            "peak_lr={} lora_rank={} lora_blocks={} device={}",
+            "peak_lr={} lora_rank={} lora_blocks={} target_camera={} device={}",
             name, init, source.size(), target.size(), total, ms, gate_options.hold_updates,
-            opt.peak_lr(), lora.rank, lora.last_global_blocks, config.run().device());
+            opt.peak_lr(), lora.rank, lora.last_global_blocks, target_camera,
+            config.run().device());
 
   // The reference is frozen: its depth per target window is computed once.
   std::map<int64_t, at::Tensor> reference_depth;
@@ -672,7 +689,8 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
         geometry.depth = tp.depth;
         geometry.depth_conf = tp.out.depth_conf.squeeze(0);
         geometry.extrinsics = tp.out.extrinsics.squeeze(0);
-        geometry.intrinsics = tp.out.intrinsics.squeeze(0);
+        geometry.intrinsics = calibrated_target ? tw.intrinsics.to(setup.device)
+                                                : tp.out.intrinsics.squeeze(0);
         if (reference_depth.count(ti) == 0) {
           ASSIGN_OR_RETURN(Prediction rp, Predict(*reference, tw, setup.device));
           reference_depth[ti] = rp.depth;
