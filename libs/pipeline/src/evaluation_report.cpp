@@ -19,6 +19,8 @@ namespace colon3r::pipeline {
 namespace {
 
 namespace fs = std::filesystem;
+using report::FormatNumber;
+using report::HtmlEscape;
 
 struct Column {
   const char* label;
@@ -35,40 +37,6 @@ constexpr Column kColumns[] = {
     {"RPE-trans (cm)", &metrics::MetricValues::rpe_trans},
     {"CV", &metrics::MetricValues::cv},
 };
-
-std::string Number(double value, int precision = 4) {
-  if (std::isnan(value)) return "nan";
-  if (std::isinf(value)) return value > 0 ? "inf" : "-inf";
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), "%.*f", precision, value);
-  return buffer;
-}
-
-std::string Escape(const std::string& text) {
-  std::string out;
-  for (char c : text) {
-    switch (c) {
-      case '&':
-        out += "&amp;";
-        break;
-      case '<':
-        out += "&lt;";
-        break;
-      case '>':
-        out += "&gt;";
-        break;
-      case '"':
-        out += "&quot;";
-        break;
-      case '\'':
-        out += "&#39;";
-        break;
-      default:
-        out += c;
-    }
-  }
-  return out;
-}
 
 std::string FileStem(const std::string& sequence, const std::string& window_id) {
   std::string stem = sequence + "_" + window_id;
@@ -95,15 +63,15 @@ std::string MetricCells(const metrics::MetricValues& values,
   std::string cells;
   for (const Column* column : columns) {
     const auto& v = values.*column->member;
-    cells += "<td>" + (v ? Number(*v) : std::string("&ndash;")) + "</td>";
+    cells += "<td>" + (v ? FormatNumber(*v) : std::string("&ndash;")) + "</td>";
   }
   return cells;
 }
 
 std::string StatCells(const DescriptiveStats& s) {
-  return "<td>" + Number(s.depth_median) + "</td><td>" + Number(s.depth_p05) + "</td><td>" +
-         Number(s.depth_p95) + "</td><td>" + Number(s.point_spread) + "</td><td>" +
-         Number(s.path_length) + "</td><td>" + Number(s.rotation_deg) + "</td>";
+  return "<td>" + FormatNumber(s.depth_median) + "</td><td>" + FormatNumber(s.depth_p05) + "</td><td>" +
+         FormatNumber(s.depth_p95) + "</td><td>" + FormatNumber(s.point_spread) + "</td><td>" +
+         FormatNumber(s.path_length) + "</td><td>" + FormatNumber(s.rotation_deg) + "</td>";
 }
 
 constexpr const char kStatHeader[] =
@@ -172,16 +140,16 @@ cv::Mat DepthStrip(const WindowEvaluation& e, int tile_width) {
     tiles.push_back(report::ImageToBgr(w.images[s]));
     labels.push_back("#" + std::to_string(w.start + s));
     tiles.push_back(report::ColorMap(pred.depth[s], pred_mask[s], lo, hi, cv::COLORMAP_TURBO));
-    labels.push_back(s == 0 ? "pred " + Number(lo, 1) + "-" + Number(hi, 1) + " cm" : "pred");
+    labels.push_back(s == 0 ? "pred " + FormatNumber(lo, 1) + "-" + FormatNumber(hi, 1) + " cm" : "pred");
     if (gt) {
       tiles.push_back(report::ColorMap(w.depth[s], gt_mask[s], lo, hi, cv::COLORMAP_TURBO));
       labels.push_back("GT");
       tiles.push_back(report::ColorMap(error[s], error_mask[s], 0, error_hi, cv::COLORMAP_TURBO));
-      labels.push_back(s == 0 ? "|err| 0-" + Number(error_hi, 2) + " cm" : "|err|");
+      labels.push_back(s == 0 ? "|err| 0-" + FormatNumber(error_hi, 2) + " cm" : "|err|");
     } else if (conf) {
       tiles.push_back(report::ColorMap(pred.depth_conf[s], at::Tensor(), conf_lo, conf_hi,
                                        cv::COLORMAP_VIRIDIS));
-      labels.push_back(s == 0 ? "conf " + Number(conf_lo, 1) + "-" + Number(conf_hi, 1) : "conf");
+      labels.push_back(s == 0 ? "conf " + FormatNumber(conf_lo, 1) + "-" + FormatNumber(conf_hi, 1) : "conf");
     }
     for (size_t c = 0; c < tiles.size(); ++c) {
       cv::Mat target = sheet(cv::Rect(static_cast<int>(c) * tile.width,
@@ -234,7 +202,7 @@ std::string Html(const EvaluationResult& result, const ReportOptions& options,
 
   std::string h;
   h += "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>" +
-       Escape(options.title) +
+       HtmlEscape(options.title) +
        "</title>\n<style>\n"
        "body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em;"
        "color:#222;max-width:1400px}\n"
@@ -247,14 +215,14 @@ std::string Html(const EvaluationResult& result, const ReportOptions& options,
        "img{image-rendering:pixelated;border:1px solid #999}\n"
        "section{border-top:1px solid #ddd;padding-top:0.5em}\n"
        "</style>\n</head>\n<body>\n";
-  h += "<h1>" + Escape(options.title) + "</h1>\n<p>";
-  h += "checkpoint: <code>" + Escape(options.checkpoint.empty() ? "-" : options.checkpoint) +
+  h += "<h1>" + HtmlEscape(options.title) + "</h1>\n<p>";
+  h += "checkpoint: <code>" + HtmlEscape(options.checkpoint.empty() ? "-" : options.checkpoint) +
        "</code><br>\n";
-  h += "data: <code>" + Escape(options.data.empty() ? "-" : options.data) + "</code><br>\n";
+  h += "data: <code>" + HtmlEscape(options.data.empty() ? "-" : options.data) + "</code><br>\n";
   h += "windows: " + std::to_string(result.windows.size()) + ", input " +
        std::to_string(result.image_width) + "&times;" + std::to_string(result.image_height) +
        " px, ground truth: " + (result.has_ground_truth ? "yes" : "no") + ", time " +
-       Number(result.seconds, 1) + " s</p>\n";
+       FormatNumber(result.seconds, 1) + " s</p>\n";
   h += "<p>Depth and RPE-trans in cm without scale alignment; pointmaps normalised by their mean "
        "distance to the first camera; CV = unweighted cross-view depth residual (METHOD.md "
        "&sect;6). Metrics are means over windows.</p>\n";
@@ -262,7 +230,7 @@ std::string Html(const EvaluationResult& result, const ReportOptions& options,
   h += "<h2>Metrics</h2>\n<table>\n<tr><th class=\"name\">sequence</th><th>windows</th>" +
        metric_header + "</tr>\n";
   for (const metrics::SequenceRow& row : result.table.PerSequence()) {
-    h += "<tr><td class=\"name\">" + Escape(row.sequence) + "</td><td>" +
+    h += "<tr><td class=\"name\">" + HtmlEscape(row.sequence) + "</td><td>" +
          std::to_string(row.windows) + "</td>" + MetricCells(row.mean, columns) + "</tr>\n";
   }
   if (auto average = result.table.Average(); average.ok()) {
@@ -278,7 +246,7 @@ std::string Html(const EvaluationResult& result, const ReportOptions& options,
        std::string(kStatHeader) + "</tr>\n";
   for (const DescriptiveRow& row : DescriptiveTable(result)) {
     h += std::string(row.sequence == "all" ? "<tr class=\"all\">" : "<tr>") +
-         "<td class=\"name\">" + Escape(row.sequence) + "</td><td>" + std::to_string(row.windows) +
+         "<td class=\"name\">" + HtmlEscape(row.sequence) + "</td><td>" + std::to_string(row.windows) +
          "</td>" + StatCells(row.mean) + "</tr>\n";
   }
   h += "</table>\n";
@@ -287,8 +255,8 @@ std::string Html(const EvaluationResult& result, const ReportOptions& options,
        "class=\"name\">window</th>" +
        metric_header + kStatHeader + "</tr>\n";
   for (const WindowEvaluation& w : result.windows) {
-    h += "<tr><td class=\"name\">" + Escape(w.metrics.sequence) + "</td><td class=\"name\">" +
-         Escape(w.metrics.window_id) + "</td>" + MetricCells(w.metrics.values, columns) +
+    h += "<tr><td class=\"name\">" + HtmlEscape(w.metrics.sequence) + "</td><td class=\"name\">" +
+         HtmlEscape(w.metrics.window_id) + "</td>" + MetricCells(w.metrics.values, columns) +
          StatCells(w.stats) + "</tr>\n";
   }
   h += "</table>\n";
@@ -296,21 +264,21 @@ std::string Html(const EvaluationResult& result, const ReportOptions& options,
   if (!drawn.empty()) {
     h += "<h2>Window details</h2>\n";
     if (!ply.empty()) {
-      h += "<p>Point cloud of the first window: <a href=\"" + Escape(ply) + "\">" + Escape(ply) +
+      h += "<p>Point cloud of the first window: <a href=\"" + HtmlEscape(ply) + "\">" + HtmlEscape(ply) +
            "</a> (PLY, first-camera frame, RGB).</p>\n";
     }
   }
   for (const DrawnWindow& d : drawn) {
     const WindowEvaluation& w = *d.window;
-    h += "<section>\n<h3>" + Escape(w.metrics.sequence) + " / " + Escape(w.metrics.window_id) +
+    h += "<section>\n<h3>" + HtmlEscape(w.metrics.sequence) + " / " + HtmlEscape(w.metrics.window_id) +
          "</h3>\n<table>\n<tr>" + metric_header + "</tr>\n<tr>" +
          MetricCells(w.metrics.values, columns) + "</tr>\n</table>\n";
-    h += "<figure><img src=\"" + Escape(d.depth_png) + "\" alt=\"depth strip\"><figcaption>" +
+    h += "<figure><img src=\"" + HtmlEscape(d.depth_png) + "\" alt=\"depth strip\"><figcaption>" +
          (w.window.has_depth()
               ? "RGB | predicted depth | GT depth | |error| (TURBO, depth range shared)"
               : "RGB | predicted depth (TURBO) | depth confidence") +
          "</figcaption></figure>\n";
-    h += "<figure><img src=\"" + Escape(d.cloud_png) + "\" alt=\"point cloud\"><figcaption>" +
+    h += "<figure><img src=\"" + HtmlEscape(d.cloud_png) + "\" alt=\"point cloud\"><figcaption>" +
          std::string(w.window.has_depth() && w.window.world_points.defined()
                          ? "predicted | ground-truth point cloud"
                          : "predicted point cloud") +
