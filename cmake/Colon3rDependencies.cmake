@@ -36,16 +36,49 @@ if(EXISTS "${_torch_include}/google/protobuf/message.h")
 endif()
 
 # Cyclone DDS serves the transport library (a later issue); until it exists the build only reports
-# whether it is present. OpenCV is the image/video layer of colon3r::data.
+# whether it is present.
 find_package(CycloneDDS QUIET)
-# COLON3R_REQUIRE_OPENCV=OFF (the GPU machine, which has no OpenCV and whose Debian closure of
-# imgcodecs + videoio, ~230 MiB with GDAL and FFmpeg, exceeds what can be carried there) builds
-# everything but the data layer and what depends on it (pipeline, data commands, their tests).
-option(COLON3R_REQUIRE_OPENCV "Fail when OpenCV is missing (else skip colon3r::data and its users)" ON)
-if(COLON3R_REQUIRE_OPENCV)
-  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
-else()
-  find_package(OpenCV QUIET COMPONENTS core imgproc imgcodecs videoio)
+
+# Images: colon3r::data decodes and encodes PNG, TIFF and JPEG itself (libpng, libtiff, libjpeg) and
+# uses OpenCV only for cv::Mat and imgproc. Video containers other than the MJPG AVI that
+# colon3r::data reads and writes natively go through OpenCV's videoio when it is there
+# (COLON3R_HAVE_VIDEOIO). Debian's imgcodecs / videoio pull in GDAL, GDCM, OpenEXR, FFmpeg and
+# GStreamer (~230 MiB), which cannot be carried to the GPU machine; core + imgproc are 14 MiB.
+find_package(PNG REQUIRED)
+find_package(TIFF REQUIRED)
+find_package(JPEG REQUIRED)
+# jpeglib.h includes jconfig.h, which Debian keeps in the multiarch folder (include/<arch>): a
+# compiler default here, not where the GPU build's unpacked packages are.
+find_path(COLON3R_JCONFIG_DIR jconfig.h HINTS ${JPEG_INCLUDE_DIRS})
+if(NOT COLON3R_JCONFIG_DIR)
+  message(FATAL_ERROR "jconfig.h of libjpeg not found (jpeglib.h in ${JPEG_INCLUDE_DIRS})")
+endif()
+find_package(OpenCV QUIET COMPONENTS core imgproc OPTIONAL_COMPONENTS videoio)
+if(NOT OpenCV_FOUND)
+  # No OpenCVConfig.cmake (the GPU machine, where only the core and imgproc packages are unpacked:
+  # Debian's config lists every module and refuses when one is missing): find the two libraries.
+  find_path(COLON3R_OPENCV_INCLUDE_DIR opencv2/core.hpp PATH_SUFFIXES opencv4)
+  find_library(COLON3R_OPENCV_CORE opencv_core)
+  find_library(COLON3R_OPENCV_IMGPROC opencv_imgproc)
+  if(NOT COLON3R_OPENCV_INCLUDE_DIR OR NOT COLON3R_OPENCV_CORE OR NOT COLON3R_OPENCV_IMGPROC)
+    message(FATAL_ERROR "OpenCV core + imgproc not found (headers '${COLON3R_OPENCV_INCLUDE_DIR}', "
+                        "core '${COLON3R_OPENCV_CORE}', imgproc '${COLON3R_OPENCV_IMGPROC}'): "
+                        "install libopencv-core-dev and libopencv-imgproc-dev (tools/setup.sh)")
+  endif()
+  add_library(opencv_core SHARED IMPORTED)
+  set_target_properties(opencv_core PROPERTIES IMPORTED_LOCATION ${COLON3R_OPENCV_CORE}
+                        INTERFACE_INCLUDE_DIRECTORIES ${COLON3R_OPENCV_INCLUDE_DIR})
+  add_library(opencv_imgproc SHARED IMPORTED)
+  set_target_properties(opencv_imgproc PROPERTIES IMPORTED_LOCATION ${COLON3R_OPENCV_IMGPROC}
+                        INTERFACE_LINK_LIBRARIES opencv_core)
+  set(OpenCV_LIBS opencv_core opencv_imgproc)
+  set(OpenCV_INCLUDE_DIRS ${COLON3R_OPENCV_INCLUDE_DIR})
+  set(OpenCV_FOUND TRUE)
+  set(OpenCV_VERSION "(core + imgproc at ${COLON3R_OPENCV_CORE})")
+endif()
+set(COLON3R_HAVE_VIDEOIO OFF)
+if(TARGET opencv_videoio)
+  set(COLON3R_HAVE_VIDEOIO ON)
 endif()
 
 set(COLON3R_WITH_CUDA OFF)

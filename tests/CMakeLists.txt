@@ -17,7 +17,11 @@ endif()
 
 file(GLOB _data_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/data/*_test.cpp)
 if(_data_tests AND TARGET colon3r::data)
-  colon3r_add_test(data SOURCES ${_data_tests} DEPS colon3r::data)
+  # libtiff and zlib: the image tests build files independently of colon3r::data's encoders.
+  colon3r_add_test(data SOURCES ${_data_tests} DEPS colon3r::data TIFF::TIFF ZLIB::ZLIB)
+  # Tests of videoio-only formats skip without it; avi_test.cpp checks the private AVI codec.
+  target_compile_definitions(data_test PRIVATE COLON3R_HAVE_VIDEOIO=$<BOOL:${COLON3R_HAVE_VIDEOIO}>)
+  target_include_directories(data_test PRIVATE ${PROJECT_SOURCE_DIR}/libs/data/src)
 endif()
 
 file(GLOB _metrics_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/metrics/*_test.cpp)

@@ -11,7 +11,8 @@ PACKAGES=(
   nlohmann-json3-dev      # safetensors headers, JSON reports
   libgtest-dev libgmock-dev          # tests
   cyclonedds-dev cyclonedds-tools    # DDS transport (idlc, ddsperf)
-  libopencv-dev           # image and video I/O
+  libopencv-dev           # cv::Mat + imgproc; videoio for video containers other than MJPG AVI
+  libpng-dev libtiff-dev libjpeg-dev # image files (colon3r::data reads and writes them itself)
 )
 
 SUDO=""

@@ -2,12 +2,12 @@
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
-#include <opencv2/imgcodecs.hpp>
 
 #include <filesystem>
 #include <fstream>
 
 #include "colon3r/core/file_util.hpp"
+#include "colon3r/data/image_io.hpp"
 #include "colon3r/geometry/scaramuzza.hpp"
 #include "colon3r/testing/paths.hpp"
 #include "colon3r/testing/status_matchers.hpp"
@@ -15,6 +15,13 @@
 
 namespace colon3r::data {
 namespace {
+
+// The decoded image, or an empty one when it cannot be read (the test then fails on it).
+cv::Mat ReadOrEmpty(const std::string& path) {
+  auto image = ReadImage(path);
+  return image.ok() ? *image : cv::Mat();
+}
+
 
 namespace fs = std::filesystem;
 using ::colon3r::testing::IsOk;
@@ -67,10 +74,10 @@ TEST(C3vd, V1PinholeRoundTripKeepsGroundTruthWithinQuantisation) {
     EXPECT_TRUE(fs::exists(tmp.File("seq/") + name)) << name;
   }
   // The on-disk encodings of DATASETS.md §1.3.
-  const cv::Mat depth = cv::imread(tmp.File("seq/0000_depth.tiff"), cv::IMREAD_UNCHANGED);
+  const cv::Mat depth = ReadOrEmpty(tmp.File("seq/0000_depth.tiff"));
   EXPECT_EQ(depth.type(), CV_16UC1);
   EXPECT_EQ(depth.at<uint16_t>(1, 2), 0);
-  const cv::Mat normals = cv::imread(tmp.File("seq/0000_normals.tiff"), cv::IMREAD_UNCHANGED);
+  const cv::Mat normals = ReadOrEmpty(tmp.File("seq/0000_normals.tiff"));
   EXPECT_EQ(normals.type(), CV_16UC3);
 
   ASSERT_OK_AND_ASSIGN(const Sequence back, ReadC3vd(tmp.File("seq")));

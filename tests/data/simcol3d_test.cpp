@@ -3,17 +3,24 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <Eigen/Geometry>
-#include <opencv2/imgcodecs.hpp>
 
 #include <filesystem>
 #include <fstream>
 
+#include "colon3r/data/image_io.hpp"
 #include "colon3r/testing/paths.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 #include "io_fixtures.hpp"
 
 namespace colon3r::data {
 namespace {
+
+// The decoded image, or an empty one when it cannot be read (the test then fails on it).
+cv::Mat ReadOrEmpty(const std::string& path) {
+  auto image = ReadImage(path);
+  return image.ok() ? *image : cv::Mat();
+}
+
 
 namespace fs = std::filesystem;
 using ::colon3r::testing::StatusIs;
@@ -60,7 +67,7 @@ TEST(Simcol3d, FramesAreSixteenBitRgbaHoldingEightBitDataTimes256) {
   TempDir tmp;
   const Sequence seq = MakeSequence(1, testing::SmallPinhole());
   ASSERT_OK(WriteSimcol3d(seq, tmp.path(), {"T1"}));
-  const cv::Mat rgba = cv::imread(tmp.File("Frames_T1/FrameBuffer_0000.png"), cv::IMREAD_UNCHANGED);
+  const cv::Mat rgba = ReadOrEmpty(tmp.File("Frames_T1/FrameBuffer_0000.png"));
   ASSERT_EQ(rgba.type(), CV_16UC4);
   const cv::Vec<uint16_t, 4> px = rgba.at<cv::Vec<uint16_t, 4>>(3, 5);  // BGRA
   const cv::Vec3b rgb = seq.rgb[0].at<cv::Vec3b>(3, 5);
@@ -68,7 +75,7 @@ TEST(Simcol3d, FramesAreSixteenBitRgbaHoldingEightBitDataTimes256) {
   EXPECT_EQ(px[1], rgb[1] * 256);
   EXPECT_EQ(px[0], rgb[2] * 256);
   EXPECT_EQ(px[3], 65280);
-  const cv::Mat depth = cv::imread(tmp.File("Frames_T1/Depth_0000.png"), cv::IMREAD_UNCHANGED);
+  const cv::Mat depth = ReadOrEmpty(tmp.File("Frames_T1/Depth_0000.png"));
   ASSERT_EQ(depth.type(), CV_16UC1);
   for (int v = 0; v < depth.rows; ++v) {
     for (int u = 0; u < depth.cols; ++u) ASSERT_EQ(depth.at<uint16_t>(v, u) % 256, 0);

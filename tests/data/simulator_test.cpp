@@ -5,7 +5,6 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <Eigen/Dense>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
@@ -15,6 +14,7 @@
 #include <fstream>
 #include <limits>
 
+#include "colon3r/data/image_io.hpp"
 #include "colon3r/data/simulator_preview.hpp"
 #include "colon3r/geometry/scaramuzza.hpp"
 #include "colon3r/testing/paths.hpp"
@@ -22,6 +22,13 @@
 
 namespace colon3r::data {
 namespace {
+
+// The decoded image, or an empty one when it cannot be read (the test then fails on it).
+cv::Mat ReadOrEmpty(const std::string& path) {
+  auto image = ReadImage(path);
+  return image.ok() ? *image : cv::Mat();
+}
+
 
 using ::colon3r::testing::StatusIs;
 using ::colon3r::testing::TempDir;
@@ -427,7 +434,7 @@ TEST(ContactSheet, WritesALabelledPngWithRgbAndDepthRows) {
   const Sequence seq = RenderOrDie(Preset("phantom"), 1, 3);
   const std::string path = dir.File("sheet.png");
   ASSERT_OK(WriteContactSheet(seq, path));
-  const cv::Mat png = cv::imread(path, cv::IMREAD_COLOR);
+  const cv::Mat png = ReadOrEmpty(path);
   ASSERT_FALSE(png.empty());
   EXPECT_EQ(png.cols, 3 * kW);
   EXPECT_EQ(png.rows, 2 * kH);

@@ -2,11 +2,12 @@
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
-#include <opencv2/imgcodecs.hpp>
 
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 
+#include "colon3r/data/image_io.hpp"
 #include "colon3r/testing/paths.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 #include "io_fixtures.hpp"
@@ -21,6 +22,11 @@ using ::testing::HasSubstr;
 using testing::MakeSequence;
 using testing::MaxAbsDiff;
 using testing::MaxPoseDiff;
+
+std::string ReadBytes(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
 
 // A smooth image (MJPG is lossy; smooth content survives it well).
 cv::Mat Smooth(int w, int h, int f) {
@@ -91,7 +97,7 @@ TEST(Video, ImageFolderIsReadInNaturalOrder) {
   TempDir tmp;
   for (int k : {10, 2, 1}) {
     cv::Mat bgr(12, 16, CV_8UC3, cv::Scalar(k, 2 * k, 3 * k));  // B, G, R
-    cv::imwrite(tmp.File("frame_" + std::to_string(k) + ".png"), bgr);
+    ASSERT_OK(WriteImage(tmp.File("frame_" + std::to_string(k) + ".png"), bgr));
   }
   std::ofstream(tmp.File("notes.txt")) << "not an image";
   ASSERT_OK_AND_ASSIGN(const auto files, ListImageFiles(tmp.path()));
@@ -110,11 +116,116 @@ TEST(Video, CorruptFilesFailNamingThem) {
   EXPECT_THAT(ReadVideo(tmp.File("broken.avi")),
               StatusIs(StatusCode::kDataLoss, HasSubstr("broken.avi")));
   fs::create_directories(tmp.File("images"));
-  cv::imwrite(tmp.File("images/0.png"), cv::Mat(4, 4, CV_8UC3, cv::Scalar::all(9)));
+  ASSERT_OK(WriteImage(tmp.File("images/0.png"), cv::Mat(4, 4, CV_8UC3, cv::Scalar::all(9))));
   std::ofstream(tmp.File("images/1.png")) << "\x89PNG\r\n\x1a\n truncated";
   EXPECT_THAT(ReadVideo(tmp.File("images")), StatusIs(StatusCode::kDataLoss, HasSubstr("1.png")));
   EXPECT_THAT(ReadVideo(tmp.File("missing")),
               StatusIs(StatusCode::kNotFound, HasSubstr("missing")));
+}
+
+TEST(Video, MjpgAviIsWrittenNativelyAndDeterministically) {
+  TempDir tmp;
+  Sequence seq;
+  for (int f = 0; f < 3; ++f) seq.rgb.push_back(Smooth(32, 24, f));
+  ASSERT_OK(WriteVideo(seq, tmp.File("a")));
+  ASSERT_OK(WriteVideo(seq, tmp.File("b")));
+  const std::string a = ReadBytes(tmp.File("a/video.avi"));
+  EXPECT_EQ(a.substr(0, 4), "RIFF");
+  EXPECT_EQ(a.substr(8, 4), "AVI ");
+  EXPECT_NE(a.find("vidsMJPG"), std::string::npos);
+  EXPECT_EQ(a, ReadBytes(tmp.File("b/video.avi")));
+  // No temporary file is left behind.
+  int entries = 0;
+  for (const auto& entry : fs::directory_iterator(tmp.File("a"))) {
+    ++entries;
+    EXPECT_EQ(entry.path().filename(), "video.avi");
+  }
+  EXPECT_EQ(entries, 1);
+}
+
+TEST(Video, RangeReadDoesNotDecodeSkippedFrames) {
+  TempDir tmp;
+  Sequence seq;
+  for (int f = 0; f < 4; ++f) seq.rgb.push_back(Smooth(32, 24, f));
+  ASSERT_OK(WriteVideo(seq, tmp.path()));
+  // Break the JPEG of frame 0 (its first chunk), keeping the container intact.
+  std::string bytes = ReadBytes(tmp.File("video.avi"));
+  const size_t first = bytes.find("00dc");
+  ASSERT_NE(first, std::string::npos);
+  bytes[first + 8] = 'X';
+  std::ofstream(tmp.File("video.avi"), std::ios::binary | std::ios::trunc) << bytes;
+  VideoReadOptions options;
+  options.range = {1, -1};
+  ASSERT_OK_AND_ASSIGN(const Sequence part, ReadVideo(tmp.path(), options));
+  ASSERT_EQ(part.size(), 3u);
+  cv::Mat diff;
+  cv::absdiff(part.rgb[0], seq.rgb[1], diff);
+  EXPECT_LT(cv::mean(diff)[0], 6.0);
+  EXPECT_THAT(ReadVideo(tmp.path()),
+              StatusIs(StatusCode::kDataLoss,
+                       ::testing::AllOf(HasSubstr("video.avi"), HasSubstr("frame 0"))));
+  ASSERT_OK_AND_ASSIGN(const int64_t count, CountVideoFrames(tmp.path()));
+  EXPECT_EQ(count, 4);  // from the index
+  options.range = {4, -1};
+  EXPECT_THAT(ReadVideo(tmp.path(), options),
+              StatusIs(StatusCode::kOutOfRange, HasSubstr("start frame 4")));
+}
+
+TEST(Video, OtherContainersGoThroughVideoio) {
+#if !COLON3R_HAVE_VIDEOIO
+  GTEST_SKIP() << "this build has no OpenCV videoio";
+#else
+  TempDir tmp;
+  Sequence seq;
+  for (int f = 0; f < 3; ++f) seq.rgb.push_back(Smooth(32, 24, f));
+  VideoWriteOptions options;
+  options.file_name = "clip.mkv";
+  const Status written = WriteVideo(seq, tmp.path(), options);
+  if (written.code() == StatusCode::kUnavailable) {
+    GTEST_SKIP() << "no OpenCV backend writes MJPG to .mkv: " << written;
+  }
+  ASSERT_OK(written);
+  ASSERT_OK_AND_ASSIGN(const int64_t count, CountVideoFrames(tmp.File("clip.mkv")));
+  EXPECT_EQ(count, 3);
+  ASSERT_OK_AND_ASSIGN(const Sequence back, ReadVideo(tmp.path()));
+  ASSERT_EQ(back.size(), 3u);
+  for (size_t i = 0; i < 3; ++i) {
+    cv::Mat diff;
+    cv::absdiff(back.rgb[i], seq.rgb[i], diff);
+    EXPECT_LT(cv::mean(diff)[0], 6.0) << "frame " << i;
+  }
+#endif
+}
+
+TEST(Video, WithoutVideoioOnlyMjpgAviIsSupported) {
+#if COLON3R_HAVE_VIDEOIO
+  GTEST_SKIP() << "this build has OpenCV videoio";
+#else
+  TempDir tmp;
+  Sequence seq;
+  for (int f = 0; f < 2; ++f) seq.rgb.push_back(Smooth(32, 24, f));
+  VideoWriteOptions options;
+  options.fourcc = "XVID";
+  EXPECT_THAT(
+      WriteVideo(seq, tmp.File("xvid"), options),
+      StatusIs(StatusCode::kUnavailable,
+               ::testing::AllOf(HasSubstr("video.avi"), HasSubstr("videoio"), HasSubstr("MJPG"))));
+  EXPECT_FALSE(fs::exists(tmp.File("xvid/video.avi")));
+  options.fourcc = "MJPG";
+  options.file_name = "clip.mp4";
+  EXPECT_THAT(WriteVideo(seq, tmp.File("mp4"), options),
+              StatusIs(StatusCode::kUnavailable, HasSubstr("clip.mp4")));
+  std::ofstream(tmp.File("clip.mp4"), std::ios::binary) << std::string(
+      "\0\0\0\x18"
+      "ftypmp42\0\0\0\0mp42isom",
+      24);
+  EXPECT_THAT(ReadVideo(tmp.File("clip.mp4")),
+              StatusIs(StatusCode::kFailedPrecondition,
+                       ::testing::AllOf(HasSubstr("clip.mp4"), HasSubstr("videoio"),
+                                        HasSubstr("image folder"))));
+  EXPECT_THAT(CountVideoFrames(tmp.File("clip.mp4")),
+              StatusIs(StatusCode::kFailedPrecondition, HasSubstr("clip.mp4")));
+#endif
 }
 
 }  // namespace

@@ -3,12 +3,12 @@
 // ordered frame pair laid out as TermGridLayout says (frames on the diagonal, m's tiles as bright
 // as the pair's coverage), summary.json carries the gate and the S x S pair terms, index.html shows
 // every picture; a blank window is gated off with its reason; bad inputs are named.
+#include "colon3r/data/image_io.hpp"
 #include "colon3r/pipeline/reliability_report.hpp"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 
 #include <cmath>
 #include <filesystem>
@@ -26,6 +26,13 @@
 
 namespace colon3r::pipeline {
 namespace {
+
+// The decoded image, or an empty one when it cannot be read (the test then fails on it).
+cv::Mat ReadOrEmpty(const std::string& path) {
+  auto image = data::ReadImage(path);
+  return image.ok() ? *image : cv::Mat();
+}
+
 
 namespace fs = std::filesystem;
 using ::colon3r::testing::StatusIs;
@@ -107,7 +114,7 @@ TEST_F(ReliabilityReportTest, EveryTermGridHasOneTilePerPairAndTheFramesOnTheDia
   const at::Tensor images = window_.images.to(at::kDouble) * 255.0;  // [S,3,H,W] RGB
   for (const char* term : kTerms) {
     SCOPED_TRACE(term);
-    const cv::Mat png = cv::imread(out + "/" + term + ".png", cv::IMREAD_COLOR);
+    const cv::Mat png = ReadOrEmpty(out + "/" + term + ".png");
     ASSERT_FALSE(png.empty());
     EXPECT_EQ(png.cols, layout.width);
     EXPECT_EQ(png.rows, layout.height);
@@ -124,7 +131,7 @@ TEST_F(ReliabilityReportTest, EveryTermGridHasOneTilePerPairAndTheFramesOnTheDia
   }
 
   // m's tiles: the share of VIRIDIS-yellow (m = 1) pixels of tile (i, j) is the pair's coverage.
-  const cv::Mat m = cv::imread(out + "/m.png", cv::IMREAD_COLOR);
+  const cv::Mat m = ReadOrEmpty(out + "/m.png");
   ASSERT_FALSE(m.empty());
   const nlohmann::json& coverage = summary["pair_terms"]["coverage"];
   for (int i = 0; i < kFrames; ++i) {
@@ -145,11 +152,11 @@ TEST_F(ReliabilityReportTest, EveryTermGridHasOneTilePerPairAndTheFramesOnTheDia
   }
 
   for (const char* name : {"pairs.png", "frames.png"}) {
-    const cv::Mat png = cv::imread(out + "/" + name, cv::IMREAD_COLOR);
+    const cv::Mat png = ReadOrEmpty(out + "/" + name);
     EXPECT_FALSE(png.empty()) << name;
     EXPECT_GE(png.cols, kFrames * 36) << name;
   }
-  const cv::Mat frames = cv::imread(out + "/frames.png", cv::IMREAD_COLOR);
+  const cv::Mat frames = ReadOrEmpty(out + "/frames.png");
   EXPECT_GE(frames.cols, kFrames * layout.tile_width);
   EXPECT_GE(frames.rows, layout.tile_height);
 }

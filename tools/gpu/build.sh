@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run ON THE GPU MACHINE (Ubuntu 24.04, LibTorch 2.x + CUDA inside its Python torch package, no
-# Cyclone DDS / GoogleTest / package registry). Unpacks the carried Debian packages of .debs/
+# Cyclone DDS / OpenCV / GoogleTest / package registry). Unpacks the carried Debian packages of .debs/
 # (see tools/gpu/pack.sh) into .deps/root, configures with CUDA on against the Python
 # torch's LibTorch, builds, and runs ctest. Timings go to stdout and, when $OUT is set, to
 # $OUT/gpu-build.txt.
@@ -18,8 +18,33 @@ for f in .debs/*.deb; do
     *) dpkg -x "$f" "$ROOT" ;;
   esac
 done
+# Fallback runtime libraries: unpacked only when the machine lacks one of their sonames, so the
+# system's (newer) copies stay in use where they exist.
+SYSTEM_LIBS=$(ldconfig -p | awk '{print $1}')
+used=()
+for f in .debs/fallback/*.deb; do
+  [ -e "$f" ] || continue
+  stage=$(mktemp -d)
+  dpkg -x "$f" "$stage"
+  missing=0
+  while IFS= read -r lib; do
+    grep -qxF "$(basename "$lib")" <<<"$SYSTEM_LIBS" || missing=1
+  done < <(find "$stage" -name 'lib*.so.*' \( -type f -o -type l \) | grep -E '\.so\.[0-9]+$')
+  if [ "$missing" = 1 ]; then
+    cp -a "$stage"/. "$ROOT"/
+    used+=("$(basename "$f" | cut -d_ -f1)")
+  fi
+  rm -rf "$stage"
+done
+echo "gpu/build: fallback libraries unpacked: ${used[*]:-none}"
 LIBDIR=$ROOT/usr/lib/x86_64-linux-gnu
-export LD_LIBRARY_PATH=$LIBDIR${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
+# zlib1g-dev's libz.so points at Debian's exact libz.so.1.2.13: point it at the system's libz.
+system_libz=$(ldconfig -p | awk '$1 == "libz.so.1" && /x86-64/ {print $NF; exit}')
+if [ -n "$system_libz" ] && [ -L "$LIBDIR/libz.so" ] && [ ! -e "$LIBDIR/libz.so" ]; then
+  ln -sf "$system_libz" "$LIBDIR/libz.so"
+fi
+# BLAS / LAPACK (needed by libopencv_core) live in alternatives folders when unpacked by hand.
+export LD_LIBRARY_PATH=$LIBDIR:$LIBDIR/blas:$LIBDIR/lapack${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
 export PATH=$ROOT/usr/bin:$PATH
 
 PREFIX="$ROOT/usr"
@@ -42,7 +67,7 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader || true
 t1=$(date +%s)
 cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCMAKE_PREFIX_PATH="$TORCH_PREFIX;$PREFIX" \
-  -DCOLON3R_CUDA=ON -DCOLON3R_BUILD_TESTS=ON -DCOLON3R_REQUIRE_OPENCV=OFF "$@"
+  -DCOLON3R_CUDA=ON -DCOLON3R_BUILD_TESTS=ON "$@"
 t2=$(date +%s)
 cmake --build "$BUILD_DIR" -j "$(nproc)"
 if [ -n "${COLON3R_GPU_BENCH:-}" ] && [ -n "${OUT:-}" ]; then

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Run HERE (Debian 12): packs what the GPU machine lacks, to be carried there with the device
 # tool (carry: [".debs", ".deps/shared"]), both git-ignored:
-#  * .debs/: the Debian packages of GoogleTest, Cyclone DDS + iceoryx, and protobuf as a fallback
-#    (about 6 MiB);
+#  * .debs/: the Debian packages of GoogleTest, Cyclone DDS + iceoryx, OpenCV core + imgproc,
+#    libpng / libtiff / libjpeg with headers, and protobuf as a fallback (about 20 MiB);
+#    .debs/fallback/: runtime libraries the GPU machine's Ubuntu usually has already (X11 client,
+#    BLAS/LAPACK, TBB, compression); build.sh unpacks one only when ldconfig lacks its library;
 #  * .deps/shared/fixtures: a copy of ../shared/fixtures for the tests (about 17 MiB), since
 #    ../shared does not travel.
 set -euo pipefail
@@ -13,9 +15,19 @@ PACKAGES=(
   libiceoryx-binding-c-dev libiceoryx-binding-c2 libiceoryx-posh-dev libiceoryx-posh2
   libiceoryx-hoofs-dev libiceoryx-hoofs2 libiceoryx-platform2
   protobuf-compiler libprotoc32 libprotobuf-dev libprotobuf32
+  # colon3r::data: cv::Mat + imgproc (not imgcodecs / videoio: ~230 MiB with GDAL and FFmpeg) and
+  # the image codecs it calls itself; the runtime libraries match the headers, so always unpacked.
+  libopencv-core406 libopencv-core-dev libopencv-imgproc406 libopencv-imgproc-dev
+  libpng16-16 libpng-dev libtiff6 libtiff-dev libjpeg62-turbo libjpeg62-turbo-dev zlib1g-dev
 )
-mkdir -p .debs .deps/shared
-rm -rf .deps/shared/fixtures
+FALLBACK=(
+  libglx0 libglvnd0 libx11-6 libxcb1 libxau6 libxdmcp6 libbsd0 libmd0
+  liblapack3 libblas3 libgfortran5 libtbb12 libtbbmalloc2
+  libdeflate0 libjbig0 liblerc4 libwebp7 libzstd1 liblzma5
+)
+rm -rf .debs .deps/shared/fixtures
+mkdir -p .debs/fallback .deps/shared
 cp -r ../shared/fixtures .deps/shared/
 (cd .debs && apt-get download "${PACKAGES[@]}")
+(cd .debs/fallback && apt-get download "${FALLBACK[@]}")
 du -sh .debs .deps/shared

@@ -13,6 +13,7 @@
 #include "colon3r/core/file_util.hpp"
 #include "colon3r/core/logging.hpp"
 #include "colon3r/geometry/se3.hpp"
+#include "colon3r/data/image_io.hpp"
 #include "io_util.hpp"
 
 namespace colon3r::data {
@@ -102,7 +103,7 @@ std::map<int64_t, std::string> ByIndex(const std::vector<IndexedFile>& files) {
 }
 
 Result<cv::Mat> ReadDepthTiff(const std::string& path) {
-  ASSIGN_OR_RETURN(cv::Mat raw, internal::ReadImageUnchanged(path));
+  ASSIGN_OR_RETURN(cv::Mat raw, ReadImage(path));
   if (raw.type() != CV_16UC1) {
     return DataLossError(path + ": expected a 16-bit single-channel depth TIFF, got " +
                          std::to_string(raw.channels()) + " channel(s) of OpenCV depth " +
@@ -112,7 +113,7 @@ Result<cv::Mat> ReadDepthTiff(const std::string& path) {
 }
 
 Result<cv::Mat> ReadNormalsTiff(const std::string& path) {
-  ASSIGN_OR_RETURN(cv::Mat raw, internal::ReadImageUnchanged(path));
+  ASSIGN_OR_RETURN(cv::Mat raw, ReadImage(path));
   if (raw.type() != CV_16UC3 && raw.type() != CV_16UC4) {
     return DataLossError(path + ": expected a 16-bit 3-channel normals TIFF, got " +
                          std::to_string(raw.channels()) + " channel(s) of OpenCV depth " +
@@ -518,7 +519,7 @@ Result<Sequence> ReadC3vd(const std::string& dir, const C3vdReadOptions& options
     const IndexedFile& frame = frames[static_cast<size_t>(k)];
     indices.push_back(frame.index);
     if (by_color && (options.load_rgb || (width == 0 && !load_depth))) {
-      ASSIGN_OR_RETURN(const cv::Mat raw, internal::ReadImageUnchanged(frame.path));
+      ASSIGN_OR_RETURN(const cv::Mat raw, ReadImage(frame.path));
       ASSIGN_OR_RETURN(cv::Mat rgb, internal::ToRgb8(raw, frame.path));
       RETURN_IF_ERROR(check_size(rgb, frame.path));
       if (options.load_rgb) seq.rgb.push_back(rgb);
@@ -621,17 +622,17 @@ Status WriteC3vd(const Sequence& seq, const std::string& dir, const C3vdWriteOpt
                                : options.unpadded_color_names ? std::to_string(index) + "_color.png"
                                                               : p + "_color.png";
       RETURN_IF_ERROR(
-          internal::WriteImageAtomically((root / name).string(), internal::RgbToBgr(seq.rgb[i])));
+          WriteImage((root / name).string(), internal::RgbToBgr(seq.rgb[i])));
     }
     if (seq.has_depth()) {
       const std::string name = (options.v2_layout ? "depth/" : "") + p + "_depth.tiff";
-      RETURN_IF_ERROR(internal::WriteImageAtomically(
+      RETURN_IF_ERROR(WriteImage(
           (root / name).string(), EncodeC3vdDepth(internal::MaskedDepth(seq, i))));
     }
     if (options.write_normals && !seq.normals.empty()) {
       const std::string name = (options.v2_layout ? "normals/" : "") + p + "_normals.tiff";
       RETURN_IF_ERROR(
-          internal::WriteImageAtomically((root / name).string(), EncodeNormals(seq.normals[i])));
+          WriteImage((root / name).string(), EncodeNormals(seq.normals[i])));
     }
   }
   if (seq.has_poses()) {

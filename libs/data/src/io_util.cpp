@@ -1,6 +1,5 @@
 #include "io_util.hpp"
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -15,37 +14,6 @@
 namespace colon3r::data::internal {
 
 namespace fs = std::filesystem;
-
-Status WriteImageAtomically(const std::string& path, const cv::Mat& image) {
-  const std::string ext = fs::path(path).extension().string();
-  std::vector<int> params;
-  if (ext == ".tiff" || ext == ".tif") params = {cv::IMWRITE_TIFF_COMPRESSION, 1};
-  std::vector<uchar> bytes;
-  try {
-    if (!cv::imencode(ext, image, bytes, params)) {
-      return InternalError(path + ": OpenCV cannot encode a " + std::to_string(image.cols) + "x" +
-                           std::to_string(image.rows) + " image of type " +
-                           std::to_string(image.type()) + " as " + ext);
-    }
-  } catch (const cv::Exception& e) {
-    return InternalError(path + ": OpenCV encoding failed: " + e.what());
-  }
-  return WriteFileAtomically(
-      path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
-}
-
-Result<cv::Mat> ReadImageUnchanged(const std::string& path) {
-  std::error_code ec;
-  if (!fs::is_regular_file(path, ec)) return NotFoundError(path + ": no such file");
-  cv::Mat image;
-  try {
-    image = cv::imread(path, cv::IMREAD_UNCHANGED);
-  } catch (const cv::Exception& e) {
-    return DataLossError(path + ": cannot decode image: " + e.what());
-  }
-  if (image.empty()) return DataLossError(path + ": cannot decode image (truncated or corrupt?)");
-  return image;
-}
 
 std::string_view Trim(std::string_view s) {
   while (!s.empty() && (s.front() == ' ' || s.front() == '\t' || s.front() == '\r')) {

@@ -1,4 +1,4 @@
-// Private helpers of the dataset readers and writers: atomic image writes, strict number parsing
+// Private helpers of the dataset readers and writers: strict number parsing
 // with file/line context, numeric frame-index discovery and Sequence consistency checks.
 #pragma once
 
@@ -13,14 +13,6 @@
 #include "colon3r/data/sequence.hpp"
 
 namespace colon3r::data::internal {
-
-// Encodes `image` with OpenCV by the extension of `path` (".png", ".tiff", ".jpg") and writes it
-// atomically (temp file + rename). TIFFs are written uncompressed.
-Status WriteImageAtomically(const std::string& path, const cv::Mat& image);
-
-// cv::imread(path, IMREAD_UNCHANGED); NotFound when the file is missing, DataLoss when OpenCV
-// cannot decode it (truncated / corrupt).
-Result<cv::Mat> ReadImageUnchanged(const std::string& path);
 
 // Splits `line` on any of `separators`, dropping empty fields (so "1,  2" and "1 2" both work).
 std::vector<std::string_view> SplitFields(std::string_view line, std::string_view separators);

@@ -9,6 +9,7 @@
 #include <map>
 
 #include "colon3r/core/file_util.hpp"
+#include "colon3r/data/image_io.hpp"
 #include "io_util.hpp"
 
 namespace colon3r::data {
@@ -255,7 +256,7 @@ Result<Sequence> ReadSimcol3d(const std::string& path, const Simcol3dReadOptions
     const auto& frame = frames[static_cast<size_t>(k)];
     indices.push_back(frame.index);
     if (options.load_rgb || (width == 0 && !load_depth)) {
-      ASSIGN_OR_RETURN(const cv::Mat raw, internal::ReadImageUnchanged(frame.path));
+      ASSIGN_OR_RETURN(const cv::Mat raw, ReadImage(frame.path));
       ASSIGN_OR_RETURN(cv::Mat rgb, internal::ToRgb8(raw, frame.path));
       RETURN_IF_ERROR(check_size(rgb, frame.path));
       if (options.load_rgb) seq.rgb.push_back(std::move(rgb));
@@ -268,7 +269,7 @@ Result<Sequence> ReadSimcol3d(const std::string& path, const Simcol3dReadOptions
         return DataLossError(frames_dir + ": frame " + std::to_string(frame.index) +
                              " has no depth file (expected " + name + ")");
       }
-      ASSIGN_OR_RETURN(const cv::Mat raw, internal::ReadImageUnchanged(it->second));
+      ASSIGN_OR_RETURN(const cv::Mat raw, ReadImage(it->second));
       cv::Mat grey = raw;
       if (raw.channels() != 1) cv::extractChannel(raw, grey, 0);
       if (grey.depth() == CV_8U) grey.convertTo(grey, CV_16U, 256.0);
@@ -340,9 +341,9 @@ Status WriteSimcol3d(const Sequence& seq, const std::string& scene_dir,
     cv::Mat bgra8, bgra16;
     cv::cvtColor(seq.rgb[i], bgra8, cv::COLOR_RGB2BGRA);
     bgra8.convertTo(bgra16, CV_16U, 256.0);
-    RETURN_IF_ERROR(internal::WriteImageAtomically((t.frames() / rgb_name).string(), bgra16));
+    RETURN_IF_ERROR(WriteImage((t.frames() / rgb_name).string(), bgra16));
     if (seq.has_depth()) {
-      RETURN_IF_ERROR(internal::WriteImageAtomically(
+      RETURN_IF_ERROR(WriteImage(
           (t.frames() / depth_name).string(), EncodeSimcolDepth(internal::MaskedDepth(seq, i))));
     }
   }

@@ -1,7 +1,6 @@
 // WriteContactSheet: RGB row over a TURBO-coloured depth row, labelled, written atomically.
 #include "colon3r/data/simulator_preview.hpp"
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -9,7 +8,7 @@
 #include <limits>
 #include <vector>
 
-#include "colon3r/core/file_util.hpp"
+#include "colon3r/data/image_io.hpp"
 
 namespace colon3r::data {
 namespace {
@@ -104,12 +103,7 @@ Status WriteContactSheet(const Sequence& sequence, const std::string& png_path) 
       Label(&bottom, "no depth");
     }
   }
-  std::vector<uint8_t> png;
-  if (!cv::imencode(".png", sheet, png)) {
-    return InternalError("WriteContactSheet: PNG encoding failed for " + png_path);
-  }
-  return WriteFileAtomically(png_path,
-                             std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  return WriteImage(png_path, sheet);
 }
 
 }  // namespace colon3r::data

@@ -2,16 +2,20 @@
 
 #include <unistd.h>
 
+#if COLON3R_HAVE_VIDEOIO
 #include <opencv2/videoio.hpp>
+#endif
 
 #include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <filesystem>
 
+#include "avi_mjpeg.hpp"
 #include "colon3r/core/file_util.hpp"
 #include "colon3r/core/logging.hpp"
 #include "colon3r/data/c3vd.hpp"
+#include "colon3r/data/image_io.hpp"
 #include "io_util.hpp"
 
 namespace colon3r::data {
@@ -24,6 +28,17 @@ std::string Lower(std::string s) {
   return s;
 }
 
+std::string Upper(std::string s) {
+  for (char& c : s) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+  return s;
+}
+
+#if !COLON3R_HAVE_VIDEOIO
+constexpr char kExtractFramesHint[] =
+    "extract the frames to an image folder (e.g. ffmpeg -i <video> <dir>/%06d.png) and read the "
+    "folder";
+#endif
+
 bool IsVideoExtension(const std::string& ext) {
   const std::string e = Lower(ext);
   return e == ".avi" || e == ".mp4" || e == ".mkv" || e == ".mov" || e == ".m4v";
@@ -31,7 +46,7 @@ bool IsVideoExtension(const std::string& ext) {
 
 bool IsImageExtension(const std::string& ext) {
   const std::string e = Lower(ext);
-  return e == ".png" || e == ".jpg" || e == ".jpeg" || e == ".bmp" || e == ".tif" || e == ".tiff";
+  return e == ".png" || e == ".jpg" || e == ".jpeg" || e == ".tif" || e == ".tiff";
 }
 
 // "a2" < "a10": digit runs compare by value, other characters by byte.
@@ -102,6 +117,55 @@ Result<Source> FindSource(const std::string& path) {
   return source;
 }
 
+// Motion-JPEG AVI is read and written by avi_mjpeg.hpp in every build, so that the files of the
+// Colon3R layout decode identically with or without OpenCV's videoio; videoio (FFmpeg,
+// GStreamer) handles the rest where the build has it.
+enum class Decoder { kNative, kVideoio };
+
+Result<Decoder> ChooseDecoder(const std::string& video) {
+  if (internal::LooksLikeMjpegAvi(video)) return Decoder::kNative;
+#if COLON3R_HAVE_VIDEOIO
+  return Decoder::kVideoio;
+#else
+  // A RIFF file goes to the native reader, whose error says what is wrong with it.
+  if (internal::StartsWithRiff(video)) return Decoder::kNative;
+  return FailedPreconditionError(video +
+                                 ": not a Motion-JPEG AVI file, and this build has no OpenCV "
+                                 "videoio to decode other video formats; " +
+                                 kExtractFramesHint);
+#endif
+}
+
+Result<internal::MjpegAviReader> OpenNative(const std::string& video) {
+  auto reader = internal::MjpegAviReader::Open(video);
+#if !COLON3R_HAVE_VIDEOIO
+  if (!reader.ok() && reader.status().code() == StatusCode::kFailedPrecondition) {
+    return FailedPreconditionError(reader.status().message() +
+                                   "; this build has no OpenCV videoio: " + kExtractFramesHint);
+  }
+#endif
+  return reader;
+}
+
+// Frames [range.start, range.start + range.count) as RGB; `fps` from the headers (0: unknown).
+Status ReadNativeFrames(const std::string& video, const FrameRange& range,
+                        std::vector<cv::Mat>* rgb, double* fps) {
+  ASSIGN_OR_RETURN(const internal::MjpegAviReader reader, OpenNative(video));
+  *fps = reader.fps();
+  const int64_t total = reader.frame_count();
+  if (range.start >= total && range.start > 0) {
+    return OutOfRangeError(video + ": start frame " + std::to_string(range.start) +
+                           " past the end (" + std::to_string(total) + " frames)");
+  }
+  const int64_t end = range.count < 0 ? total : std::min(total, range.start + range.count);
+  for (int64_t k = range.start; k < end; ++k) {
+    ASSIGN_OR_RETURN(const cv::Mat bgr, reader.ReadFrame(k));
+    rgb->push_back(internal::BgrToRgb(bgr));
+  }
+  return OkStatus();
+}
+
+#if COLON3R_HAVE_VIDEOIO
 Result<cv::VideoCapture> OpenVideo(const std::string& path) {
   cv::VideoCapture capture;
   try {
@@ -113,6 +177,66 @@ Result<cv::VideoCapture> OpenVideo(const std::string& path) {
     return DataLossError(path + ": OpenCV cannot open the video (corrupt, or no backend for it)");
   }
   return capture;
+}
+
+Status ReadVideoioFrames(const std::string& video, const FrameRange& range,
+                         std::vector<cv::Mat>* rgb, double* fps) {
+  ASSIGN_OR_RETURN(cv::VideoCapture capture, OpenVideo(video));
+  *fps = capture.get(cv::CAP_PROP_FPS);
+  for (int64_t k = 0; k < range.start; ++k) {
+    if (!capture.grab()) {
+      return OutOfRangeError(video + ": start frame " + std::to_string(range.start) +
+                             " past the end (" + std::to_string(k) + " frames)");
+    }
+  }
+  cv::Mat bgr;
+  while (range.count < 0 || static_cast<int64_t>(rgb->size()) < range.count) {
+    if (!capture.read(bgr) || bgr.empty()) break;
+    if (bgr.type() != CV_8UC3) {
+      return DataLossError(video + " frame " +
+                           std::to_string(range.start + static_cast<int64_t>(rgb->size())) +
+                           ": expected 8-bit BGR, got OpenCV type " + std::to_string(bgr.type()));
+    }
+    rgb->push_back(internal::BgrToRgb(bgr));
+  }
+  return OkStatus();
+}
+
+Status WriteVideoioFile(const Sequence& seq, const fs::path& temp, const fs::path& target,
+                        const VideoWriteOptions& options) {
+  const cv::Size size(seq.rgb[0].cols, seq.rgb[0].rows);
+  cv::VideoWriter writer;
+  try {
+    writer.open(temp.string(),
+                cv::VideoWriter::fourcc(options.fourcc[0], options.fourcc[1], options.fourcc[2],
+                                        options.fourcc[3]),
+                options.fps, size, true);
+  } catch (const cv::Exception& e) {
+    return UnavailableError(target.string() + ": OpenCV cannot write fourcc " + options.fourcc +
+                            ": " + e.what());
+  }
+  if (!writer.isOpened()) {
+    return UnavailableError(target.string() + ": no OpenCV backend writes fourcc " +
+                            options.fourcc + " to " + target.extension().string());
+  }
+  for (const cv::Mat& frame : seq.rgb) writer.write(internal::RgbToBgr(frame));
+  writer.release();
+  return OkStatus();
+}
+#endif  // COLON3R_HAVE_VIDEOIO
+
+Status WriteNativeFile(const Sequence& seq, const fs::path& temp, const fs::path& target,
+                       const VideoWriteOptions& options) {
+  auto writer = internal::MjpegAviWriter::Create(temp.string(), seq.rgb[0].cols, seq.rgb[0].rows,
+                                                 options.fps);
+  if (!writer.ok()) return writer.status().WithContext(target.string());
+  for (const cv::Mat& frame : seq.rgb) {
+    const Status status = writer->Write(internal::RgbToBgr(frame));
+    if (!status.ok()) return status.WithContext(target.string());
+  }
+  const Status status = writer->Finish();
+  if (!status.ok()) return status.WithContext(target.string());
+  return OkStatus();
 }
 
 }  // namespace
@@ -148,25 +272,24 @@ Status WriteVideo(const Sequence& seq, const std::string& dir, const VideoWriteO
   const fs::path temp = fs::path(dir) / ("." + target.stem().string() + ".partial-" +
                                          std::to_string(::getpid()) + target.extension().string());
   const cv::Size size(seq.rgb[0].cols, seq.rgb[0].rows);
-  {
-    cv::VideoWriter writer;
-    try {
-      writer.open(temp.string(),
-                  cv::VideoWriter::fourcc(options.fourcc[0], options.fourcc[1], options.fourcc[2],
-                                          options.fourcc[3]),
-                  options.fps, size, true);
-    } catch (const cv::Exception& e) {
-      return UnavailableError(target.string() + ": OpenCV cannot write fourcc " + options.fourcc +
-                              ": " + e.what());
-    }
-    if (!writer.isOpened()) {
-      std::error_code ec;
-      fs::remove(temp, ec);
-      return UnavailableError(target.string() + ": no OpenCV backend writes fourcc " +
-                              options.fourcc + " to " + target.extension().string());
-    }
-    for (const cv::Mat& frame : seq.rgb) writer.write(internal::RgbToBgr(frame));
-    writer.release();
+  const bool native =
+      Upper(options.fourcc) == "MJPG" && Lower(target.extension().string()) == ".avi";
+  Status written;
+  if (native) {
+    written = WriteNativeFile(seq, temp, target, options);
+  } else {
+#if COLON3R_HAVE_VIDEOIO
+    written = WriteVideoioFile(seq, temp, target, options);
+#else
+    return UnavailableError(target.string() + ": this build has no OpenCV videoio; only fourcc " +
+                            "MJPG in a .avi file is written natively (got fourcc " +
+                            options.fourcc + ", extension '" + target.extension().string() + "')");
+#endif
+  }
+  if (!written.ok()) {
+    std::error_code ec;
+    fs::remove(temp, ec);
+    return written;
   }
   std::error_code ec;
   fs::rename(temp, target, ec);
@@ -192,10 +315,19 @@ Status WriteVideo(const Sequence& seq, const std::string& dir, const VideoWriteO
 Result<int64_t> CountVideoFrames(const std::string& path) {
   ASSIGN_OR_RETURN(const Source source, FindSource(path));
   if (source.video.empty()) return static_cast<int64_t>(source.images.size());
+  ASSIGN_OR_RETURN(const Decoder decoder, ChooseDecoder(source.video));
+  if (decoder == Decoder::kNative) {
+    ASSIGN_OR_RETURN(const internal::MjpegAviReader reader, OpenNative(source.video));
+    return reader.frame_count();
+  }
+#if COLON3R_HAVE_VIDEOIO
   ASSIGN_OR_RETURN(cv::VideoCapture capture, OpenVideo(source.video));
   int64_t n = 0;
   while (capture.grab()) ++n;
   return n;
+#else
+  return InternalError(source.video + ": no decoder");  // ChooseDecoder returned an error
+#endif
 }
 
 Result<Sequence> ReadVideo(const std::string& path, const VideoReadOptions& options) {
@@ -213,7 +345,7 @@ Result<Sequence> ReadVideo(const std::string& path, const VideoReadOptions& opti
                                             static_cast<int64_t>(source.images.size()), path));
     for (int64_t k = r.first; k < r.first + r.second; ++k) {
       const std::string& file = source.images[static_cast<size_t>(k)];
-      ASSIGN_OR_RETURN(const cv::Mat raw, internal::ReadImageUnchanged(file));
+      ASSIGN_OR_RETURN(const cv::Mat raw, ReadImage(file));
       ASSIGN_OR_RETURN(cv::Mat rgb, internal::ToRgb8(raw, file));
       if (!seq.rgb.empty() && rgb.size() != seq.rgb[0].size()) {
         return DataLossError(file + ": image is " + std::to_string(rgb.cols) + "x" +
@@ -228,23 +360,13 @@ Result<Sequence> ReadVideo(const std::string& path, const VideoReadOptions& opti
     if (seq.name == fs::path(kVideoFileName).stem().string()) {
       seq.name = source.folder.filename().string();
     }
-    ASSIGN_OR_RETURN(cv::VideoCapture capture, OpenVideo(source.video));
-    fps = capture.get(cv::CAP_PROP_FPS);
-    for (int64_t k = 0; k < range.start; ++k) {
-      if (!capture.grab()) {
-        return OutOfRangeError(source.video + ": start frame " + std::to_string(range.start) +
-                               " past the end (" + std::to_string(k) + " frames)");
-      }
-    }
-    cv::Mat bgr;
-    while (range.count < 0 || static_cast<int64_t>(seq.rgb.size()) < range.count) {
-      if (!capture.read(bgr) || bgr.empty()) break;
-      if (bgr.type() != CV_8UC3) {
-        return DataLossError(source.video + " frame " +
-                             std::to_string(range.start + static_cast<int64_t>(seq.rgb.size())) +
-                             ": expected 8-bit BGR, got OpenCV type " + std::to_string(bgr.type()));
-      }
-      seq.rgb.push_back(internal::BgrToRgb(bgr));
+    ASSIGN_OR_RETURN(const Decoder decoder, ChooseDecoder(source.video));
+    if (decoder == Decoder::kNative) {
+      RETURN_IF_ERROR(ReadNativeFrames(source.video, range, &seq.rgb, &fps));
+    } else {
+#if COLON3R_HAVE_VIDEOIO
+      RETURN_IF_ERROR(ReadVideoioFrames(source.video, range, &seq.rgb, &fps));
+#endif
     }
     if (seq.rgb.empty()) {
       return range.start > 0 ? OutOfRangeError(source.video + ": start frame " +

@@ -1,6 +1,5 @@
 #include "report_render.hpp"
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
@@ -14,6 +13,7 @@
 #include <vector>
 
 #include "colon3r/core/file_util.hpp"
+#include "colon3r/data/image_io.hpp"
 #include "colon3r/metrics/pointmap_metrics.hpp"
 
 namespace colon3r::pipeline::report {
@@ -267,12 +267,7 @@ Status MakeDirs(const std::string& path) {
 }
 
 Status WritePng(const cv::Mat& image, const std::string& path) {
-  std::vector<uint8_t> png;
-  if (!cv::imencode(".png", image, png)) {
-    return InternalError("PNG encoding failed for " + path);
-  }
-  return WriteFileAtomically(
-      path, std::string_view(reinterpret_cast<const char*>(png.data()), png.size()));
+  return data::WriteImage(path, image);
 }
 
 Result<int64_t> WritePly(const at::Tensor& points, const at::Tensor& colors,
