@@ -8,7 +8,7 @@
 #
 #   bash tools/demo.sh                    # the 2-core CPU budget (configs/demo.pbtxt)
 #   COLON3R_DEMO_CONFIG=configs/demo_gpu.pbtxt COLON3R_DEMO_SIZE=280x224 bash tools/demo.sh
-#                                         # the longer GPU preset (a CUDA build with OpenCV)
+#                                         # the longer GPU preset (a CUDA build)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CONFIG=${COLON3R_DEMO_CONFIG:-configs/demo.pbtxt}
