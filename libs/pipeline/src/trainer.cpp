@@ -77,24 +77,32 @@ struct Setup {
   fs::path run_dir, checkpoints, logs;
 };
 
+// The architecture of a weights file: its metadata, or VGGT-1B for a file without any (the
+// official checkpoint).
+Result<model::VggtConfig> ModelConfigOfWeights(const std::string& path) {
+  ASSIGN_OR_RETURN(SafetensorsFile file, SafetensorsFile::Open(path));
+  auto from_file = model::ReadVggtConfig(file);
+  if (!from_file.ok() && from_file.status().code() == StatusCode::kNotFound) {
+    return model::VggtConfig::Vggt1B();
+  }
+  return from_file;
+}
+
+// model.image_size when set, else the model's own input size.
+int ImageSizeOf(const config::Colon3rConfig& config, const model::VggtConfig& model_config) {
+  return config.model().image_size() > 0 ? config.model().image_size()
+                                         : static_cast<int>(model_config.img_size);
+}
+
 Result<Setup> MakeSetup(const config::Colon3rConfig& config) {
   Setup s;
   const std::string& weights = config.model().weights();
   if (!weights.empty()) {
-    ASSIGN_OR_RETURN(SafetensorsFile file, SafetensorsFile::Open(weights));
-    auto from_file = model::ReadVggtConfig(file);
-    if (from_file.ok()) {
-      s.model_config = *from_file;
-    } else if (from_file.status().code() == StatusCode::kNotFound) {
-      s.model_config = model::VggtConfig::Vggt1B();
-    } else {
-      return from_file.status();
-    }
+    ASSIGN_OR_RETURN(s.model_config, ModelConfigOfWeights(weights));
   } else {
     ASSIGN_OR_RETURN(s.model_config, model::VggtConfig::FromPreset(config.model().preset()));
   }
-  s.image_size = config.model().image_size() > 0 ? config.model().image_size()
-                                                  : static_cast<int>(s.model_config.img_size);
+  s.image_size = ImageSizeOf(config, s.model_config);
   const std::string& device = config.run().device();
   if (device == "cuda") {
     if (!CudaAvailable()) return UnavailableError("run.device = \"cuda\": no CUDA device here");
@@ -549,17 +557,8 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
   const std::string init = !options.init_weights.empty()
                                ? options.init_weights
                                : (setup.checkpoints / "theta0.safetensors").string();
-  ASSIGN_OR_RETURN(const model::VggtConfig theta0_config,
-                   [&]() -> Result<model::VggtConfig> {
-                     ASSIGN_OR_RETURN(SafetensorsFile f, SafetensorsFile::Open(init));
-                     auto c = model::ReadVggtConfig(f);
-                     if (!c.ok() && c.status().code() == StatusCode::kNotFound) {
-                       return model::VggtConfig::Vggt1B();
-                     }
-                     return c;
-                   }());
-  const int image_size = config.model().image_size() > 0 ? config.model().image_size()
-                                                          : static_cast<int>(theta0_config.img_size);
+  ASSIGN_OR_RETURN(const model::VggtConfig theta0_config, ModelConfigOfWeights(init));
+  const int image_size = ImageSizeOf(config, theta0_config);
   ASSIGN_OR_RETURN(WindowDataset source,
                    LoadDatasets(config.data().source(), "data.source", config.window().frames(),
                                 image_size, static_cast<int>(theta0_config.patch_size)));
@@ -635,9 +634,8 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
       log->info("resume state={} update={}", result.state_path, first);
     }
   }
-  if (teacher && first == 0) {
-    // Fresh start: the gate decides from update 1.
-  } else if (teacher && gate.last_update() != first) {
+  // A resumed teacher's gate must be at the state file's update (a fresh gate starts at 0).
+  if (teacher && first > 0 && gate.last_update() != first) {
     return DataLossError(result.state_path + ": gate state is at update " +
                          std::to_string(gate.last_update()) + ", the state file at " +
                          std::to_string(first));
