@@ -9,10 +9,26 @@
 #   bash tools/demo.sh                    # the 2-core CPU budget (configs/demo.pbtxt)
 #   COLON3R_DEMO_CONFIG=configs/demo_gpu.pbtxt COLON3R_DEMO_SIZE=280x224 bash tools/demo.sh
 #                                         # the longer GPU preset (a CUDA build)
+#   COLON3R_SKIP_BUILD=1 COLON3R_DEMO_SEED=1 bash tools/demo.sh
+#                                         # the same data, another model / sampling seed; its
+#                                         # runs land under runs/demo-seed1/
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CONFIG=${COLON3R_DEMO_CONFIG:-configs/demo.pbtxt}
+DATA=runs/demo/data
 OUT=runs/demo
+if [ -n "${COLON3R_DEMO_SEED:-}" ]; then
+  OUT=runs/demo-seed$COLON3R_DEMO_SEED
+  mkdir -p "$OUT"
+  sed -e "s/^seed: .*/seed: $COLON3R_DEMO_SEED/" -e "s|dir: \"runs/demo\"|dir: \"$OUT\"|" \
+    "$CONFIG" > "$OUT/config.pbtxt"
+  if ! grep -qx "seed: $COLON3R_DEMO_SEED" "$OUT/config.pbtxt" ||
+     ! grep -q "dir: \"$OUT\"" "$OUT/config.pbtxt"; then
+    echo "demo: $CONFIG needs a top-level 'seed:' line and run { dir: \"runs/demo\" } for COLON3R_DEMO_SEED" >&2
+    exit 2
+  fi
+  CONFIG=$OUT/config.pbtxt
+fi
 if [ -z "${COLON3R_SKIP_BUILD:-}" ]; then
   bash tools/setup.sh
   bash tools/build.sh -DCOLON3R_BUILD_TESTS=OFF
@@ -23,14 +39,14 @@ FRAMES=40
 SIZE=${COLON3R_DEMO_SIZE:-140x112}
 
 simulate() {  # domain format split name seed
-  local dir="$OUT/data/$3/$1/$4"
+  local dir="$DATA/$3/$1/$4"
   if [ ! -e "$dir/.done" ]; then
     "$BIN" simulate --domain "$1" --format "$2" --frames $FRAMES --seed "$5" --size $SIZE \
       --out "$dir" $([ "$5" = 1 ] && echo --preview)
     touch "$dir/.done"
   fi
 }
-echo "== simulating source (phantom, synthetic) and target (invivo) data under $OUT/data"
+echo "== simulating source (phantom, synthetic) and target (invivo) data under $DATA"
 for s in 1 2 3; do
   simulate phantom c3vd train "seq$s" $s
   simulate synthetic simcol3d train "seq$s" $s
@@ -57,7 +73,7 @@ for ckpt in theta0 source_only colon3r; do
     read -r domain format <<<"$set"
     report="$OUT/reports/$ckpt/$domain"
     "$BIN" eval --checkpoint "$OUT/checkpoints/$ckpt.safetensors" \
-      --data "$OUT/data/heldout/$domain" --format "$format" --out "$report" >/dev/null
+      --data "$DATA/heldout/$domain" --format "$format" --out "$report" >/dev/null
     rows+=(--row "$ckpt/$domain=$report/metrics.json")
   done
 done
