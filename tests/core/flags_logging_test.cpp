@@ -50,6 +50,17 @@ TEST(Flags, ErrorsNameTheFlag) {
   const char* bad_int[] = {"c", "m", "--pred", "p", "--frames", "4x"};
   ASSERT_OK_AND_ASSIGN(Flags f, Flags::Parse(6, bad_int, 2, kSpecs));
   EXPECT_THAT(f.GetInt("frames"), StatusIs(StatusCode::kInvalidArgument, HasSubstr("'4x'")));
+  EXPECT_THAT(f.GetIntAtLeast("frames", 0),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("'4x'")));
+}
+
+TEST(Flags, GetIntAtLeastEnforcesTheLowerBound) {
+  const char* argv[] = {"c", "m", "--pred", "p", "--frames", "3"};
+  ASSERT_OK_AND_ASSIGN(Flags f, Flags::Parse(6, argv, 2, kSpecs));
+  ASSERT_OK_AND_ASSIGN(long long frames, f.GetIntAtLeast("frames", 3));
+  EXPECT_EQ(frames, 3);
+  EXPECT_THAT(f.GetIntAtLeast("frames", 4),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("--frames 3: must be >= 4")));
 }
 
 TEST(Logging, LevelFromConfigWithEnvironmentOverride) {

@@ -35,22 +35,21 @@ cv::Mat RandomImage(int rows, int cols, int type, uint32_t seed) {
   return image;
 }
 
-double MaxAbsDiff(const cv::Mat& a, const cv::Mat& b) {
-  return cv::norm(a, b, cv::NORM_INF);
-}
+double MaxAbsDiff(const cv::Mat& a, const cv::Mat& b) { return cv::norm(a, b, cv::NORM_INF); }
 
 // ---- An independent PNG writer (zlib + CRC by hand), to check byte and channel order on disk.
 
 void AppendU32(std::string* out, uint32_t v) {
-  for (int shift = 24; shift >= 0; shift -= 8) out->push_back(static_cast<char>((v >> shift) & 0xff));
+  for (int shift = 24; shift >= 0; shift -= 8)
+    out->push_back(static_cast<char>((v >> shift) & 0xff));
 }
 
 void AppendChunk(std::string* out, const std::string& type, const std::string& data) {
   AppendU32(out, static_cast<uint32_t>(data.size()));
   const std::string body = type + data;
   out->append(body);
-  AppendU32(out, static_cast<uint32_t>(
-                     crc32(0, reinterpret_cast<const Bytef*>(body.data()), static_cast<uInt>(body.size()))));
+  AppendU32(out, static_cast<uint32_t>(crc32(0, reinterpret_cast<const Bytef*>(body.data()),
+                                             static_cast<uInt>(body.size()))));
 }
 
 // rows: the raw scanlines (without filter bytes) as the PNG stores them.
@@ -110,8 +109,10 @@ std::string HandMadeTiff(bool big_endian, uint32_t width, uint32_t height, uint1
   out += big_endian ? "MM" : "II";
   u16(42);
   const uint32_t pixel_offset = 8;
-  const uint32_t ifd_offset = pixel_offset + static_cast<uint32_t>(pixels.size()) + (pixels.size() & 1);
-  const uint32_t bits_offset = ifd_offset + 2 + 10 * 12 + 4;  // BitsPerSample array when samples > 1
+  const uint32_t ifd_offset =
+      pixel_offset + static_cast<uint32_t>(pixels.size()) + (pixels.size() & 1);
+  const uint32_t bits_offset =
+      ifd_offset + 2 + 10 * 12 + 4;  // BitsPerSample array when samples > 1
   u32(ifd_offset);
   out += pixels;
   if (pixels.size() & 1) out.push_back('\0');
@@ -183,8 +184,9 @@ TEST(ImageIo, JpegRoundTripIsCloseForSmoothImages) {
   cv::Mat grey(48, 64, CV_8UC1);
   for (int r = 0; r < colour.rows; ++r) {
     for (int c = 0; c < colour.cols; ++c) {
-      colour.at<cv::Vec3b>(r, c) = cv::Vec3b(static_cast<uint8_t>(3 * c), static_cast<uint8_t>(4 * r),
-                                             static_cast<uint8_t>(100 + r + c));
+      colour.at<cv::Vec3b>(r, c) =
+          cv::Vec3b(static_cast<uint8_t>(3 * c), static_cast<uint8_t>(4 * r),
+                    static_cast<uint8_t>(100 + r + c));
       grey.at<uint8_t>(r, c) = static_cast<uint8_t>(2 * r + c);
     }
   }
@@ -201,14 +203,14 @@ TEST(ImageIo, JpegRoundTripIsCloseForSmoothImages) {
 TEST(ImageIo, PngOnDiskIsRgbBigEndianAndReadsAsBgrHostOrder) {
   TempDir tmp;
   // One RGB 8-bit pixel (red) and one RGB 16-bit pixel (0x1234, 0x5678, 0x9abc).
-  ASSERT_OK(WriteFileAtomically(tmp.File("red.png"),
-                                HandMadePng(1, 1, 8, 2, {Bytes({255, 0, 0})})));
+  ASSERT_OK(
+      WriteFileAtomically(tmp.File("red.png"), HandMadePng(1, 1, 8, 2, {Bytes({255, 0, 0})})));
   ASSERT_OK_AND_ASSIGN(const cv::Mat red, ReadImage(tmp.File("red.png")));
   ASSERT_EQ(red.type(), CV_8UC3);
   EXPECT_EQ(red.at<cv::Vec3b>(0, 0), cv::Vec3b(0, 0, 255));
-  ASSERT_OK(WriteFileAtomically(
-      tmp.File("deep.png"),
-      HandMadePng(1, 1, 16, 2, {Bytes({0x12, 0x34, 0x56, 0x78, 0x9a, 0xbc})})));
+  ASSERT_OK(
+      WriteFileAtomically(tmp.File("deep.png"),
+                          HandMadePng(1, 1, 16, 2, {Bytes({0x12, 0x34, 0x56, 0x78, 0x9a, 0xbc})})));
   ASSERT_OK_AND_ASSIGN(const cv::Mat deep, ReadImage(tmp.File("deep.png")));
   ASSERT_EQ(deep.type(), CV_16UC3);
   EXPECT_EQ(deep.at<cv::Vec3w>(0, 0), cv::Vec3w(0x9abc, 0x5678, 0x1234));
@@ -220,9 +222,9 @@ TEST(ImageIo, PngOnDiskIsRgbBigEndianAndReadsAsBgrHostOrder) {
 
 TEST(ImageIo, PngPaletteGreyAlphaAndLowBitDepthsExpand) {
   // Palette of two colours with transparency on the second: BGRA.
-  const std::string palette = HandMadePng(2, 1, 8, 3, {Bytes({0, 1})},
-                                          {{"PLTE", Bytes({10, 20, 30, 200, 100, 50})},
-                                           {"tRNS", Bytes({255, 7})}});
+  const std::string palette =
+      HandMadePng(2, 1, 8, 3, {Bytes({0, 1})},
+                  {{"PLTE", Bytes({10, 20, 30, 200, 100, 50})}, {"tRNS", Bytes({255, 7})}});
   ASSERT_OK_AND_ASSIGN(const cv::Mat p, DecodeImage(palette, "palette.png"));
   ASSERT_EQ(p.type(), CV_8UC4);
   EXPECT_EQ(p.at<cv::Vec4b>(0, 0), cv::Vec4b(30, 20, 10, 255));
@@ -262,8 +264,9 @@ TEST(ImageIo, TiffOfEitherByteOrderReadsInHostOrderAsBgr) {
     EXPECT_EQ(image.at<cv::Vec3w>(0, 1), cv::Vec3w(0xe0f0, 0xc0d0, 0xa0b0)) << where;
   }
   // 16-bit grey as C3VD's depth maps.
-  ASSERT_OK_AND_ASSIGN(const cv::Mat grey,
-                       DecodeImage(HandMadeTiff(false, 1, 1, 1, 16, 1, Bytes({0xff, 0xfe})), "d.tiff"));
+  ASSERT_OK_AND_ASSIGN(
+      const cv::Mat grey,
+      DecodeImage(HandMadeTiff(false, 1, 1, 1, 16, 1, Bytes({0xff, 0xfe})), "d.tiff"));
   ASSERT_EQ(grey.type(), CV_16UC1);
   EXPECT_EQ(grey.at<uint16_t>(0, 0), 0xfeff);
 }
@@ -288,9 +291,12 @@ TEST(ImageIo, ReadsTiledAndLzwCompressedTiffsWrittenByLibtiff) {
     for (int x = 0; x < 50; x += 16) {
       std::fill(tile.begin(), tile.end(), 0);
       for (int r = 0; r < 16 && y + r < 40; ++r) {
-        for (int c = 0; c < 16 && x + c < 50; ++c) tile[r * 16 + c] = image.at<uint16_t>(y + r, x + c);
+        for (int c = 0; c < 16 && x + c < 50; ++c)
+          tile[r * 16 + c] = image.at<uint16_t>(y + r, x + c);
       }
-      ASSERT_GE(TIFFWriteTile(tiff, tile.data(), static_cast<uint32_t>(x), static_cast<uint32_t>(y), 0, 0), 0);
+      ASSERT_GE(TIFFWriteTile(tiff, tile.data(), static_cast<uint32_t>(x), static_cast<uint32_t>(y),
+                              0, 0),
+                0);
     }
   }
   TIFFClose(tiff);

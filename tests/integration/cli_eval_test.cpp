@@ -13,22 +13,19 @@
 #include "colon3r/core/file_util.hpp"
 #include "colon3r/testing/command.hpp"
 #include "colon3r/testing/paths.hpp"
+#include "cli_test_util.hpp"
 
 namespace colon3r {
 namespace {
 
 namespace fs = std::filesystem;
+using ::colon3r::testing::Cli;
 using ::colon3r::testing::CommandResult;
 using ::colon3r::testing::RunCommand;
 using ::colon3r::testing::TempDir;
+using ::colon3r::testing::TinyCheckpoint;
 using ::testing::HasSubstr;
 using ::testing::StartsWith;
-
-std::string Cli(const std::string& args) { return std::string(COLON3R_CLI) + " " + args; }
-
-std::string Checkpoint() {
-  return colon3r::testing::SharedDir() + "/fixtures/vggt-tiny/tiny_weights.safetensors";
-}
 
 class CliEvalTest : public ::testing::Test {
  protected:
@@ -36,7 +33,9 @@ class CliEvalTest : public ::testing::Test {
     if (RunCommand(Cli("help eval")).exit_code != 0) {
       GTEST_SKIP() << "this build has no `colon3r eval` (colon3r::pipeline not built)";
     }
-    if (!fs::is_regular_file(Checkpoint())) GTEST_SKIP() << "missing fixture " << Checkpoint();
+    if (!fs::is_regular_file(TinyCheckpoint())) {
+      GTEST_SKIP() << "missing fixture " << TinyCheckpoint();
+    }
     // 8 frames at 112 x 84: two 4-frame windows at the model's input size (no resizing).
     const CommandResult sim =
         RunCommand(Cli("simulate --domain synthetic --format video --frames 8 --seed 5 "
@@ -47,7 +46,7 @@ class CliEvalTest : public ::testing::Test {
   }
 
   std::string EvalArgs() const {
-    return "eval --checkpoint " + Checkpoint() + " --data " + data_ +
+    return "eval --checkpoint " + TinyCheckpoint() + " --data " + data_ +
            " --format video --window-frames 4 --image-size 112 --intrinsics calibrated";
   }
 
@@ -107,7 +106,7 @@ TEST_F(CliEvalTest, WithoutGroundTruthReportsOnlyCv) {
 }
 
 TEST_F(CliEvalTest, ErrorsNameTheFlag) {
-  const std::string base = "eval --checkpoint " + Checkpoint() + " --data " + data_;
+  const std::string base = "eval --checkpoint " + TinyCheckpoint() + " --data " + data_;
   CommandResult r = RunCommand(Cli(base + " --format avi"), /*merge_stderr=*/true);
   EXPECT_NE(r.exit_code, 0);
   EXPECT_THAT(r.output, HasSubstr("--format"));

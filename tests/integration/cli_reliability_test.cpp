@@ -17,25 +17,22 @@
 
 #include "colon3r/testing/command.hpp"
 #include "colon3r/testing/paths.hpp"
+#include "cli_test_util.hpp"
 
 namespace colon3r {
 namespace {
 
 namespace fs = std::filesystem;
+using ::colon3r::testing::Cli;
 using ::colon3r::testing::CommandResult;
 using ::colon3r::testing::RunCommand;
 using ::colon3r::testing::TempDir;
+using ::colon3r::testing::TinyCheckpoint;
 using ::testing::HasSubstr;
 
 constexpr int kFrames = 4;
 const char* const kTerms[] = {"m",       "eta_conf", "eta_dep", "eta_cyc",
                               "eta_vis", "eta_app",  "w_pix",   "w"};
-
-std::string Cli(const std::string& args) { return std::string(COLON3R_CLI) + " " + args; }
-
-std::string Checkpoint() {
-  return colon3r::testing::SharedDir() + "/fixtures/vggt-tiny/tiny_weights.safetensors";
-}
 
 // Width and height from a PNG's IHDR chunk ({0, 0} when the file is not a PNG).
 std::pair<uint32_t, uint32_t> PngSize(const std::string& path) {
@@ -139,13 +136,15 @@ TEST_F(CliReliabilityTest, StartPicksTheWindowAndConfigSetsTheOptions) {
 }
 
 TEST_F(CliReliabilityTest, TinyCheckpointCanBeTheTeacher) {
-  if (!fs::is_regular_file(Checkpoint())) GTEST_SKIP() << "missing fixture " << Checkpoint();
+  if (!fs::is_regular_file(TinyCheckpoint()))
+    GTEST_SKIP() << "missing fixture " << TinyCheckpoint();
   const std::string out = dir_.File("report");
   // A random model's field of view can be degenerate: the calibrated camera.
-  const std::string args = Args(out) + " --teacher " + Checkpoint() + " --intrinsics calibrated";
+  const std::string args =
+      Args(out) + " --teacher " + TinyCheckpoint() + " --intrinsics calibrated";
   const CommandResult r = RunCommand(Cli(args));
   ASSERT_EQ(r.exit_code, 0) << RunCommand(Cli(args), true).output;
-  EXPECT_THAT(r.output, HasSubstr("teacher: " + Checkpoint() + " (calibrated K)"));
+  EXPECT_THAT(r.output, HasSubstr("teacher: " + TinyCheckpoint() + " (calibrated K)"));
   const nlohmann::json j = ReadJson(out + "/summary.json");
   EXPECT_TRUE(j.contains("w_seq"));
   for (const char* term : kTerms) {

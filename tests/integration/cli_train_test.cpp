@@ -24,19 +24,19 @@
 #include "colon3r/tensor/tensor_io.hpp"
 #include "colon3r/testing/command.hpp"
 #include "colon3r/testing/paths.hpp"
+#include "cli_test_util.hpp"
 
 namespace colon3r {
 namespace {
 
 namespace fs = std::filesystem;
+using ::colon3r::testing::Cli;
 using ::colon3r::testing::CommandResult;
 using ::colon3r::testing::RunCommand;
 using ::colon3r::testing::TempDir;
 using ::testing::HasSubstr;
 
 constexpr int kUpdates = 8;
-
-std::string Cli(const std::string& args) { return std::string(COLON3R_CLI) + " " + args; }
 
 std::vector<std::string> ReadLines(const std::string& path) {
   std::vector<std::string> lines;

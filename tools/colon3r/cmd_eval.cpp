@@ -18,25 +18,14 @@
 namespace colon3r::cli {
 namespace {
 
-// The integer value of --name, at least `min`.
-Result<int64_t> GetIntAtLeast(const Flags& flags, const std::string& name, long long min) {
-  auto value = flags.GetInt(name);
-  if (!value.ok()) return value.status().WithContext("--" + name);
-  if (*value < min) {
-    return InvalidArgumentError("--" + name + " " + std::to_string(*value) +
-                                ": must be >= " + std::to_string(min));
-  }
-  return static_cast<int64_t>(*value);
-}
-
 Status RunEval(const Flags& flags) {
   auto log = GetLogger("eval");
   auto format = data::ParseDatasetFormat(flags.Get("format"));
   if (!format.ok()) return format.status().WithContext("--format");
-  ASSIGN_OR_RETURN(const int64_t max_windows, GetIntAtLeast(flags, "max-windows", 0));
-  ASSIGN_OR_RETURN(const int64_t stride, GetIntAtLeast(flags, "stride", 0));
-  ASSIGN_OR_RETURN(const int64_t window_frames, GetIntAtLeast(flags, "window-frames", 2));
-  ASSIGN_OR_RETURN(const int64_t report_windows, GetIntAtLeast(flags, "report-windows", 0));
+  ASSIGN_OR_RETURN(const int64_t max_windows, flags.GetIntAtLeast("max-windows", 0));
+  ASSIGN_OR_RETURN(const int64_t stride, flags.GetIntAtLeast("stride", 0));
+  ASSIGN_OR_RETURN(const int64_t window_frames, flags.GetIntAtLeast("window-frames", 2));
+  ASSIGN_OR_RETURN(const int64_t report_windows, flags.GetIntAtLeast("report-windows", 0));
   pipeline::EvalOptions eval;
   eval.device = flags.Get("device");
   eval.max_windows = max_windows;
@@ -54,7 +43,7 @@ Status RunEval(const Flags& flags) {
   const int64_t patch = (*model)->config().patch_size;
   int64_t image_size = (*model)->config().img_size;
   if (flags.Has("image-size")) {
-    ASSIGN_OR_RETURN(image_size, GetIntAtLeast(flags, "image-size", patch));
+    ASSIGN_OR_RETURN(image_size, flags.GetIntAtLeast("image-size", patch));
     if (image_size % patch != 0) {
       return InvalidArgumentError("--image-size " + std::to_string(image_size) +
                                   ": must be a multiple of the checkpoint's patch_size " +

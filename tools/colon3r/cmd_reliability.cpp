@@ -32,17 +32,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// The integer value of --name, at least `min`.
-Result<int64_t> IntAtLeast(const Flags& flags, const std::string& name, long long min) {
-  auto value = flags.GetInt(name);
-  if (!value.ok()) return value.status().WithContext("--" + name);
-  if (*value < min) {
-    return InvalidArgumentError("--" + name + " " + std::to_string(*value) +
-                                ": must be >= " + std::to_string(min));
-  }
-  return static_cast<int64_t>(*value);
-}
-
 Result<std::shared_ptr<model::Vggt>> LoadModel(const Flags& flags, const std::string& flag) {
   const std::string path = flags.Get(flag);
   auto vggt = model::LoadVggt(path, at::kFloat);
@@ -74,7 +63,7 @@ Result<data::WindowTensors> LoadTheWindow(const Flags& flags, data::DatasetForma
     if (!set.ok()) return set.status().WithContext("--data " + root);
     return set->window(0);
   }
-  ASSIGN_OR_RETURN(const int64_t start, IntAtLeast(flags, "start", 0));
+  ASSIGN_OR_RETURN(const int64_t start, flags.GetIntAtLeast("start", 0));
   auto sequences = pipeline::DiscoverSequences(format, root);
   if (!sequences.ok()) return sequences.status().WithContext("--data " + root);
   const std::string& path = sequences->front();
@@ -100,7 +89,7 @@ Status RunReliability(const Flags& flags) {
   auto log = GetLogger("reliability");
   auto format = data::ParseDatasetFormat(flags.Get("format"));
   if (!format.ok()) return format.status().WithContext("--format");
-  ASSIGN_OR_RETURN(const int64_t window_frames, IntAtLeast(flags, "window-frames", 2));
+  ASSIGN_OR_RETURN(const int64_t window_frames, flags.GetIntAtLeast("window-frames", 2));
   const std::string intrinsics = flags.Get("intrinsics");
   if (intrinsics != "predicted" && intrinsics != "calibrated") {
     return InvalidArgumentError("--intrinsics '" + intrinsics +
@@ -126,7 +115,7 @@ Status RunReliability(const Flags& flags) {
   const model::Vggt* first = teacher_model ? teacher_model.get() : student_model.get();
   int64_t image_size = first ? first->config().img_size : data::PrepareOptions().image_size;
   if (flags.Has("image-size")) {
-    ASSIGN_OR_RETURN(image_size, IntAtLeast(flags, "image-size", 14));
+    ASSIGN_OR_RETURN(image_size, flags.GetIntAtLeast("image-size", 14));
   }
   const int64_t patch = first ? first->config().patch_size : data::PrepareOptions().patch_size;
   for (const auto& [flag, m] :

@@ -80,6 +80,16 @@ Result<long long> Flags::GetInt(const std::string& name) const {
   return value;
 }
 
+Result<long long> Flags::GetIntAtLeast(const std::string& name, long long min) const {
+  auto value = GetInt(name);
+  if (!value.ok()) return value.status().WithContext("--" + name);
+  if (*value < min) {
+    return InvalidArgumentError("--" + name + " " + std::to_string(*value) +
+                                ": must be >= " + std::to_string(min));
+  }
+  return *value;
+}
+
 std::string Flags::Usage(const std::vector<FlagSpec>& specs) {
   std::ostringstream os;
   for (const FlagSpec& spec : specs) {

@@ -360,8 +360,8 @@ Result<geometry::ScaramuzzaParams> ParseC3vdIntrinsics(const std::string& text,
     if (eq == std::string_view::npos) {
       return DataLossError(where + ": expected 'key = value', got '" + std::string(line) + "'");
     }
-    std::string key(internal::Trim(line.substr(0, eq)));
-    for (char& ch : key) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+    const std::string key =
+        internal::AsciiLower(std::string(internal::Trim(line.substr(0, eq))));
     ASSIGN_OR_RETURN(const double value,
                      internal::ParseDouble(line.substr(eq + 1), where + " key '" + key + "'"));
     values[key] = value;

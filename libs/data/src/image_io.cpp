@@ -1,6 +1,7 @@
 #include "colon3r/data/image_io.hpp"
 
-// clang-format off: jpeglib.h needs <cstdio> first.
+// jpeglib.h needs <cstdio> (FILE) first.
+// clang-format off
 #include <cstdio>
 #include <jpeglib.h>
 #include <jerror.h>
@@ -18,28 +19,39 @@
 #include <vector>
 
 #include "colon3r/core/file_util.hpp"
+#include "io_util.hpp"
 
 namespace colon3r::data {
 namespace {
 
 namespace fs = std::filesystem;
 
-std::string Lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
-
 std::string Describe(const cv::Mat& image) {
   const char* depth = "?";
   switch (image.depth()) {
-    case CV_8U: depth = "8-bit unsigned"; break;
-    case CV_8S: depth = "8-bit signed"; break;
-    case CV_16U: depth = "16-bit unsigned"; break;
-    case CV_16S: depth = "16-bit signed"; break;
-    case CV_32S: depth = "32-bit signed"; break;
-    case CV_32F: depth = "32-bit float"; break;
-    case CV_64F: depth = "64-bit float"; break;
-    default: break;
+    case CV_8U:
+      depth = "8-bit unsigned";
+      break;
+    case CV_8S:
+      depth = "8-bit signed";
+      break;
+    case CV_16U:
+      depth = "16-bit unsigned";
+      break;
+    case CV_16S:
+      depth = "16-bit signed";
+      break;
+    case CV_32S:
+      depth = "32-bit signed";
+      break;
+    case CV_32F:
+      depth = "32-bit float";
+      break;
+    case CV_64F:
+      depth = "64-bit float";
+      break;
+    default:
+      break;
   }
   return std::to_string(image.cols) + "x" + std::to_string(image.rows) + " " + depth + " with " +
          std::to_string(image.channels()) + " channel(s)";
@@ -138,8 +150,10 @@ Result<std::string> EncodePng(const cv::Mat& input, const std::string& where,
   const int channels = input.channels();
   if ((input.depth() != CV_8U && input.depth() != CV_16U) ||
       (channels != 1 && channels != 3 && channels != 4)) {
-    return InvalidArgumentError(where + ": PNG holds 8- or 16-bit images with 1, 3 or 4 channels, "
-                                "got " + Describe(input));
+    return InvalidArgumentError(where +
+                                ": PNG holds 8- or 16-bit images with 1, 3 or 4 channels, "
+                                "got " +
+                                Describe(input));
   }
   const cv::Mat image = input.isContinuous() ? input : input.clone();
   std::string out;
@@ -149,7 +163,8 @@ Result<std::string> EncodePng(const cv::Mat& input, const std::string& where,
   if (png == nullptr) return InternalError(where + ": libpng cannot create a writer");
   png_infop info = png_create_info_struct(png);
   std::vector<png_bytep> rows(static_cast<size_t>(image.rows));
-  for (int r = 0; r < image.rows; ++r) rows[static_cast<size_t>(r)] = const_cast<png_bytep>(image.ptr<png_byte>(r));
+  for (int r = 0; r < image.rows; ++r)
+    rows[static_cast<size_t>(r)] = const_cast<png_bytep>(image.ptr<png_byte>(r));
   if (info == nullptr || setjmp(png_jmpbuf(png))) {
     png_destroy_write_struct(&png, info != nullptr ? &info : nullptr);
     return InternalError(where + ": cannot encode PNG: " +
@@ -275,7 +290,7 @@ Result<std::string> EncodeJpeg(const cv::Mat& image, const std::string& where,
 // TIFF (libtiff), through an in-memory client with per-handle error handlers (libtiff >= 4.5).
 
 struct TiffContext {
-  std::string_view input;  // reading
+  std::string_view input;         // reading
   std::string* output = nullptr;  // writing
   uint64_t position = 0;
   std::string message;
@@ -322,12 +337,12 @@ toff_t TiffSizeProc(thandle_t handle) {
 int TiffMapProc(thandle_t, void**, toff_t*) { return 0; }
 void TiffUnmapProc(thandle_t, void*, toff_t) {}
 
-int TiffErrorHandler(TIFF*, void* user_data, const char* module, const char* format,
-                     va_list args) {
+int TiffErrorHandler(TIFF*, void* user_data, const char* module, const char* format, va_list args) {
   auto* c = static_cast<TiffContext*>(user_data);
   char text[512];
   std::vsnprintf(text, sizeof(text), format, args);
-  if (c->message.empty()) c->message = std::string(module != nullptr ? module : "libtiff") + ": " + text;
+  if (c->message.empty())
+    c->message = std::string(module != nullptr ? module : "libtiff") + ": " + text;
   return 1;
 }
 
@@ -345,9 +360,9 @@ TIFF* OpenTiff(TiffContext* context, const std::string& where, const char* mode)
   TIFFOpenOptions* options = TIFFOpenOptionsAlloc();
   TIFFOpenOptionsSetErrorHandlerExtR(options, TiffErrorHandler, context);
   TIFFOpenOptionsSetWarningHandlerExtR(options, TiffWarningHandler, context);
-  TIFF* tiff = TIFFClientOpenExt(where.c_str(), mode, context, TiffReadProc, TiffWriteProc,
-                                 TiffSeekProc, TiffCloseProc, TiffSizeProc, TiffMapProc,
-                                 TiffUnmapProc, options);
+  TIFF* tiff =
+      TIFFClientOpenExt(where.c_str(), mode, context, TiffReadProc, TiffWriteProc, TiffSeekProc,
+                        TiffCloseProc, TiffSizeProc, TiffMapProc, TiffUnmapProc, options);
   TIFFOpenOptionsFree(options);
   return tiff;
 }
@@ -385,9 +400,9 @@ Result<cv::Mat> DecodeTiff(std::string_view bytes, const std::string& where) {
                          ((samples == 3 || samples == 4) && photometric == PHOTOMETRIC_RGB);
   if (depth < 0 || !layout_ok || (planar != PLANARCONFIG_CONTIG && samples > 1)) {
     return InvalidArgumentError(
-        where + ": TIFF with " + std::to_string(samples) + " sample(s) of " +
-        std::to_string(bits) + " bits (sample format " + std::to_string(format) +
-        ", photometric " + std::to_string(photometric) + ", planar " + std::to_string(planar) +
+        where + ": TIFF with " + std::to_string(samples) + " sample(s) of " + std::to_string(bits) +
+        " bits (sample format " + std::to_string(format) + ", photometric " +
+        std::to_string(photometric) + ", planar " + std::to_string(planar) +
         ") is not supported; expected 8/16-bit unsigned or 32-bit float, grey (min-is-black) or "
         "RGB(A), contiguous samples");
   }
@@ -441,8 +456,10 @@ Result<std::string> EncodeTiff(const cv::Mat& input, const std::string& where,
   const int channels = input.channels();
   if ((input.depth() != CV_8U && input.depth() != CV_16U && input.depth() != CV_32F) ||
       (channels != 1 && channels != 3 && channels != 4)) {
-    return InvalidArgumentError(where + ": TIFF is written for 8/16-bit unsigned or 32-bit float "
-                                "images with 1, 3 or 4 channels, got " + Describe(input));
+    return InvalidArgumentError(where +
+                                ": TIFF is written for 8/16-bit unsigned or 32-bit float "
+                                "images with 1, 3 or 4 channels, got " +
+                                Describe(input));
   }
   const cv::Mat image = SwapRedBlue(input);
   std::string out;
@@ -486,14 +503,15 @@ Result<std::string> EncodeTiff(const cv::Mat& input, const std::string& where,
       return InternalError(where + ": cannot encode TIFF: " + context.message);
     }
   }
-  if (!context.message.empty()) return InternalError(where + ": cannot encode TIFF: " + context.message);
+  if (!context.message.empty())
+    return InternalError(where + ": cannot encode TIFF: " + context.message);
   return out;
 }
 
 }  // namespace
 
 Result<ImageFormat> ImageFormatOfPath(const std::string& path) {
-  const std::string ext = Lower(fs::path(path).extension().string());
+  const std::string ext = internal::AsciiLower(fs::path(path).extension().string());
   if (ext == ".png") return ImageFormat::kPng;
   if (ext == ".tif" || ext == ".tiff") return ImageFormat::kTiff;
   if (ext == ".jpg" || ext == ".jpeg") return ImageFormat::kJpeg;
@@ -510,8 +528,8 @@ Result<ImageFormat> SniffImageFormat(std::string_view bytes, const std::string& 
     return ImageFormat::kTiff;
   }
   if (bytes.empty()) return DataLossError(where + ": empty file, expected an image");
-  for (std::string_view signature : {std::string_view("\x89PNG\r\n\x1a\n", 8),
-                                     std::string_view("\xff\xd8\xff", 3)}) {
+  for (std::string_view signature :
+       {std::string_view("\x89PNG\r\n\x1a\n", 8), std::string_view("\xff\xd8\xff", 3)}) {
     if (bytes.size() < signature.size() && signature.substr(0, bytes.size()) == bytes) {
       return DataLossError(where + ": truncated image (" + std::to_string(bytes.size()) +
                            " bytes, cut inside the signature)");

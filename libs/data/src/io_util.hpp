@@ -28,6 +28,9 @@ std::vector<std::string> SplitLines(const std::string& text);
 
 std::string_view Trim(std::string_view s);
 
+// `s` with ASCII letters lower-cased (extensions, fourccs, INI keys).
+std::string AsciiLower(std::string s);
+
 // "%.*g" of a double with `digits` significant digits (locale-independent).
 std::string FormatDouble(double value, int digits = 10);
 

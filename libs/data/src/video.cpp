@@ -23,16 +23,6 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::string Lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
-
-std::string Upper(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
-  return s;
-}
-
 #if !COLON3R_HAVE_VIDEOIO
 constexpr char kExtractFramesHint[] =
     "extract the frames to an image folder (e.g. ffmpeg -i <video> <dir>/%06d.png) and read the "
@@ -40,12 +30,12 @@ constexpr char kExtractFramesHint[] =
 #endif
 
 bool IsVideoExtension(const std::string& ext) {
-  const std::string e = Lower(ext);
+  const std::string e = internal::AsciiLower(ext);
   return e == ".avi" || e == ".mp4" || e == ".mkv" || e == ".mov" || e == ".m4v";
 }
 
 bool IsImageExtension(const std::string& ext) {
-  const std::string e = Lower(ext);
+  const std::string e = internal::AsciiLower(ext);
   return e == ".png" || e == ".jpg" || e == ".jpeg" || e == ".tif" || e == ".tiff";
 }
 
@@ -273,7 +263,8 @@ Status WriteVideo(const Sequence& seq, const std::string& dir, const VideoWriteO
                                          std::to_string(::getpid()) + target.extension().string());
   const cv::Size size(seq.rgb[0].cols, seq.rgb[0].rows);
   const bool native =
-      Upper(options.fourcc) == "MJPG" && Lower(target.extension().string()) == ".avi";
+      internal::AsciiLower(options.fourcc) == "mjpg" &&
+      internal::AsciiLower(target.extension().string()) == ".avi";
   Status written;
   if (native) {
     written = WriteNativeFile(seq, temp, target, options);

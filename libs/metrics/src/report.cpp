@@ -52,14 +52,6 @@ void AddValues(const MetricValues& values, Json* json) {
   }
 }
 
-std::string FormatNumber(double value, int precision) {
-  if (std::isnan(value)) return "nan";
-  if (std::isinf(value)) return value > 0 ? "inf" : "-inf";
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), "%.*f", precision, value);
-  return buffer;
-}
-
 std::string MarkdownHeader(const std::vector<std::string>& leading, unsigned bits) {
   std::string header = "|", rule = "|";
   for (const std::string& name : leading) {
@@ -104,6 +96,14 @@ MetricValues Mean(const std::vector<const WindowMetrics*>& rows) {
 }
 
 }  // namespace
+
+std::string FormatNumber(double value, int precision) {
+  if (std::isnan(value)) return "nan";
+  if (std::isinf(value)) return value > 0 ? "inf" : "-inf";
+  char buffer[64];
+  std::snprintf(buffer, sizeof(buffer), "%.*f", precision, value);
+  return buffer;
+}
 
 MetricValues MetricValues::FromGroundTruth(const DepthMetrics& depth,
                                            const PointmapMetrics& pointmap, const PoseMetrics& pose,

@@ -224,14 +224,6 @@ cv::Mat ColorBar(int height, int width, int bar_width, double lo, double hi, int
   return bar;
 }
 
-std::string FormatNumber(double value, int precision) {
-  if (std::isnan(value)) return "nan";
-  if (std::isinf(value)) return value > 0 ? "inf" : "-inf";
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), "%.*f", precision, value);
-  return buffer;
-}
-
 std::string HtmlEscape(const std::string& text) {
   std::string out;
   out.reserve(text.size());

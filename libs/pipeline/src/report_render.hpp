@@ -9,6 +9,7 @@
 #include <string>
 
 #include "colon3r/core/status.hpp"
+#include "colon3r/metrics/report.hpp"
 
 namespace colon3r::pipeline::report {
 
@@ -47,7 +48,7 @@ cv::Mat ColorBar(int height, int width, int bar_width, double lo, double hi, int
                  int ticks, const cv::Scalar& background);
 
 // `value` with `precision` decimals; "nan", "inf", "-inf" for non-finite values.
-std::string FormatNumber(double value, int precision = 4);
+using metrics::FormatNumber;
 
 // `text` with & < > " ' replaced by their HTML entities.
 std::string HtmlEscape(const std::string& text);

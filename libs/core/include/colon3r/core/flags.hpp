@@ -36,6 +36,8 @@ class Flags {
   std::vector<std::string> GetAll(const std::string& name) const;
   Result<double> GetDouble(const std::string& name) const;
   Result<long long> GetInt(const std::string& name) const;
+  // GetInt, and InvalidArgument "--name V: must be >= min" below `min`.
+  Result<long long> GetIntAtLeast(const std::string& name, long long min) const;
   bool GetSwitch(const std::string& name) const { return Has(name); }
   const std::vector<std::string>& positional() const { return positional_; }
 

@@ -38,6 +38,9 @@ struct MetricValues {
 // value is written as null (JSON has no NaN). `indent` < 0 prints one line.
 std::string ToJson(const MetricValues& values, int indent = -1);
 
+// `value` with `precision` decimals ("%.*f"); "nan", "inf", "-inf" spelled out.
+std::string FormatNumber(double value, int precision = 4);
+
 // A one-row Markdown table of the present metrics (header AbsRel | delta_1 | L2 | p95 |
 // RPE-rot (deg) | RPE-trans | CV), values with `precision` decimals.
 std::string ToMarkdown(const MetricValues& values, int precision = 4);
