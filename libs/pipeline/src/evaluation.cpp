@@ -20,6 +20,7 @@
 #include "colon3r/metrics/depth_metrics.hpp"
 #include "colon3r/metrics/pointmap_metrics.hpp"
 #include "colon3r/metrics/pose_metrics.hpp"
+#include "colon3r/metrics/report.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 
 namespace colon3r::pipeline {
@@ -98,14 +99,6 @@ void AddStats(const DescriptiveStats& stats, Json* json) {
   (*json)["point_spread"] = stats.point_spread;
   (*json)["path_length"] = stats.path_length;
   (*json)["rotation_deg"] = stats.rotation_deg;
-}
-
-std::string Number(double value, int precision) {
-  if (std::isnan(value)) return "nan";
-  if (std::isinf(value)) return value > 0 ? "inf" : "-inf";
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), "%.*f", precision, value);
-  return buffer;
 }
 
 }  // namespace
@@ -387,9 +380,12 @@ std::string EvaluationToMarkdown(const EvaluationResult& result, int precision) 
   for (const DescriptiveRow& row : DescriptiveTable(result)) {
     const DescriptiveStats& s = row.mean;
     out += "| " + row.sequence + " | " + std::to_string(row.windows) + " | " +
-           Number(s.depth_median, precision) + " | " + Number(s.depth_p05, precision) + " | " +
-           Number(s.depth_p95, precision) + " | " + Number(s.point_spread, precision) + " | " +
-           Number(s.path_length, precision) + " | " + Number(s.rotation_deg, precision) + " |\n";
+           metrics::FormatNumber(s.depth_median, precision) + " | " +
+           metrics::FormatNumber(s.depth_p05, precision) + " | " +
+           metrics::FormatNumber(s.depth_p95, precision) + " | " +
+           metrics::FormatNumber(s.point_spread, precision) + " | " +
+           metrics::FormatNumber(s.path_length, precision) + " | " +
+           metrics::FormatNumber(s.rotation_deg, precision) + " |\n";
   }
   return out;
 }
