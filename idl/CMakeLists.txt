@@ -2,6 +2,7 @@
 # in libs/transport (their generated C headers are private to that library).
 set(_protos ${CMAKE_CURRENT_SOURCE_DIR}/colon3r_config.proto
             ${CMAKE_CURRENT_SOURCE_DIR}/pipeline_config.proto
+            ${CMAKE_CURRENT_SOURCE_DIR}/mapping_config.proto
             ${CMAKE_CURRENT_SOURCE_DIR}/simulator_config.proto
             ${CMAKE_CURRENT_SOURCE_DIR}/checkpoint_manifest.proto)
 set(_gen_dir ${CMAKE_CURRENT_BINARY_DIR}/colon3r/idl)
@@ -21,7 +22,8 @@ add_custom_command(OUTPUT ${_gen_dir}/checkpoint_manifest.pb.cc APPEND
                    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/colon3r_config.proto)
 # colon3r_config.proto imports PipelineConfig.
 add_custom_command(OUTPUT ${_gen_dir}/colon3r_config.pb.cc APPEND
-                   DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/pipeline_config.proto)
+                   DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/pipeline_config.proto
+                           ${CMAKE_CURRENT_SOURCE_DIR}/mapping_config.proto)
 add_library(colon3r_idl_proto STATIC ${_srcs})
 add_library(colon3r::idl_proto ALIAS colon3r_idl_proto)
 # Generated code is included as "colon3r/idl/<name>.pb.h".

@@ -46,6 +46,11 @@ if(_model_tests)
   colon3r_add_test(model SOURCES ${_model_tests} DEPS colon3r::model)
 endif()
 
+file(GLOB _mapping_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mapping/*_test.cpp)
+if(_mapping_tests AND TARGET colon3r::mapping)
+  colon3r_add_test(mapping SOURCES ${_mapping_tests} DEPS colon3r::mapping)
+endif()
+
 file(GLOB _adaptation_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/adaptation/*_test.cpp)
 if(_adaptation_tests AND TARGET colon3r::adaptation)
   colon3r_add_test(adaptation SOURCES ${_adaptation_tests} DEPS colon3r::adaptation)

@@ -14,6 +14,13 @@ PACKAGES=(
   libxxhash-dev           # XXH3-64 checksums of weight-snapshot chunks (header-only use)
   libopencv-dev           # cv::Mat + imgproc; videoio for video containers other than MJPG AVI
   libpng-dev libtiff-dev libjpeg-dev # image files (colon3r::data reads and writes them itself)
+  libnanoflann-dev        # k-d trees of the map metrics (chamfer, coverage; header-only)
+  libtinygltf-dev         # glTF 2.0 writer of the map (maintained, what Open3D uses itself)
+  libopen3d-dev           # the map's surface: scalable TSDF fusion + marching cubes
+  libcpp-httplib-dev      # the gate's dashboard server (/metrics, /api/state, the page)
+  python3-open3d          # tests: an independent reader of the PLY / glTF files
+  prometheus              # tests: `promtool check metrics` on /metrics
+  chromium                # tests: the dashboard page in headless Chromium, with a screenshot
 )
 
 SUDO=""

@@ -25,6 +25,10 @@ const std::vector<Command>& Commands() {
       EvalCommand(),
       ReliabilityCommand(),
 #endif
+#ifdef COLON3R_HAVE_MAPPING
+      ReconstructCommand(),
+      EvalMapCommand(),
+#endif
 #ifdef COLON3R_HAVE_SERVICES
       LaunchCommand(),
       MonitorCommand(),

@@ -35,6 +35,8 @@ Command AdaptCommand();
 Command CompareCommand();
 Command EvalCommand();
 Command ReliabilityCommand();
+Command ReconstructCommand();
+Command EvalMapCommand();
 Command LaunchCommand();
 Command MonitorCommand();
 

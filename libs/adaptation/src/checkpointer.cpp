@@ -44,6 +44,7 @@ std::string ConfigFingerprint(const config::Colon3rConfig& config, const std::st
   c.clear_logging();
   c.mutable_run()->clear_checkpoint_every();
   c.clear_pipeline();
+  c.clear_map();
   std::string text;
   c.SerializeToString(&text);
   return name + ":" + StableDigest(text);

@@ -204,6 +204,35 @@ std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
   require(p.max_restarts() >= 0, "pipeline.max_restarts", "must be >= 0");
   require(p.restart_backoff_s() >= 0, "pipeline.restart_backoff_s", "must be >= 0");
   require(p.heartbeat_timeout_s() > 0, "pipeline.heartbeat_timeout_s", "must be > 0");
+  const auto& live = p.live();
+  require(live.kind().empty() || live.kind() == "video_file" || live.kind() == "image_folder" ||
+              live.kind() == "capture",
+          "pipeline.live.kind", "must be empty, video_file, image_folder or capture");
+  require(live.kind().empty() || !live.uri().empty(), "pipeline.live.uri",
+          "must name the source when pipeline.live.kind is set");
+  require(live.fps() >= 0, "pipeline.live.fps", "must be >= 0");
+  require(live.queue_frames() >= 1, "pipeline.live.queue_frames", "must be >= 1");
+  require(live.idle_timeout_s() > 0, "pipeline.live.idle_timeout_s", "must be > 0");
+  require(live.max_frames() >= 0, "pipeline.live.max_frames", "must be >= 0");
+  require(p.dashboard().port() >= 0 && p.dashboard().port() <= 65535, "pipeline.dashboard.port",
+          "must be in [0, 65535]");
+  require(!p.dashboard().bind().empty(), "pipeline.dashboard.bind", "must be an address");
+  const auto& m = c.map();
+  require(m.stride() >= 0 && m.stride() < c.window().frames(), "map.stride",
+          "must be in [0, window.frames) (consecutive windows must share frames)");
+  require(m.confidence_quantile() >= 0 && m.confidence_quantile() < 1,
+          "map.confidence_quantile", "must be in [0, 1)");
+  require(m.voxel_cm() > 0, "map.voxel_cm", "must be > 0");
+  require(m.max_points() >= 1000, "map.max_points", "must be >= 1000");
+  require(m.ransac_iterations() >= 1, "map.ransac_iterations", "must be >= 1");
+  require(m.inlier_fraction() > 0, "map.inlier_fraction", "must be > 0");
+  require(m.min_correspondences() >= 3, "map.min_correspondences", "must be >= 3");
+  require(m.max_correspondences() >= m.min_correspondences(), "map.max_correspondences",
+          "must be >= map.min_correspondences");
+  require(m.tsdf_voxel_cm() > 0, "map.tsdf_voxel_cm", "must be > 0");
+  require(m.tsdf_truncation_cm() > m.tsdf_voxel_cm(), "map.tsdf_truncation_cm",
+          "must be > map.tsdf_voxel_cm");
+  require(m.write_every() >= 0, "map.write_every", "must be >= 0");
   return v;
 }
 

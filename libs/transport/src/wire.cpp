@@ -314,6 +314,47 @@ Result<HeartbeatMsg> Wire<HeartbeatMsg>::FromSample(const Sample& in, const std:
   return msg;
 }
 
+// --- MapSummary ---
+Status Wire<MapSummaryMsg>::ToSample(const MapSummaryMsg& msg, const std::string&, WriteScratch*,
+                                     Sample* out) {
+  out->run_id = Str(msg.run_id);
+  out->frames = msg.frames;
+  out->windows = msg.windows;
+  out->points = msg.points;
+  out->fragments = msg.fragments;
+  for (int i = 0; i < 3; ++i) {
+    out->extent_min[i] = msg.extent_min[i];
+    out->extent_max[i] = msg.extent_max[i];
+  }
+  out->drift_cm = msg.drift_cm;
+  out->teacher_version = msg.teacher_version;
+  out->dropped_frames = msg.dropped_frames;
+  out->latency_ms = msg.latency_ms;
+  out->timestamp_ns = msg.timestamp_ns;
+  out->attrs_json = Str(msg.attrs_json);
+  return OkStatus();
+}
+Result<MapSummaryMsg> Wire<MapSummaryMsg>::FromSample(const Sample& in, const std::string&,
+                                                      const std::shared_ptr<Loan>&) {
+  MapSummaryMsg msg;
+  msg.run_id = FromStr(in.run_id);
+  msg.frames = in.frames;
+  msg.windows = in.windows;
+  msg.points = in.points;
+  msg.fragments = in.fragments;
+  for (int i = 0; i < 3; ++i) {
+    msg.extent_min[i] = in.extent_min[i];
+    msg.extent_max[i] = in.extent_max[i];
+  }
+  msg.drift_cm = in.drift_cm;
+  msg.teacher_version = in.teacher_version;
+  msg.dropped_frames = in.dropped_frames;
+  msg.latency_ms = in.latency_ms;
+  msg.timestamp_ns = in.timestamp_ns;
+  msg.attrs_json = FromStr(in.attrs_json);
+  return msg;
+}
+
 // --- Control ---
 Status Wire<ControlMsg>::ToSample(const ControlMsg& msg, const std::string&, WriteScratch*,
                                   Sample* out) {

@@ -64,6 +64,7 @@ COLON3R_DECLARE_WIRE(ReliabilityMsg, colon3r_msg_ReliabilityMap);
 COLON3R_DECLARE_WIRE(GateStatsMsg, colon3r_msg_GateStats);
 COLON3R_DECLARE_WIRE(GateDecisionMsg, colon3r_msg_GateDecision);
 COLON3R_DECLARE_WIRE(HeartbeatMsg, colon3r_msg_Heartbeat);
+COLON3R_DECLARE_WIRE(MapSummaryMsg, colon3r_msg_MapSummary);
 COLON3R_DECLARE_WIRE(ControlMsg, colon3r_msg_Control);
 COLON3R_DECLARE_WIRE(WeightsManifestMsg, colon3r_msg_WeightsManifest);
 COLON3R_DECLARE_WIRE(WeightsChunkMsg, colon3r_msg_WeightsChunk);

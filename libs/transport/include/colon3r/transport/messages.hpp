@@ -25,6 +25,7 @@
 #include <ATen/ATen.h>
 
 #include <cstdint>
+#include <array>
 #include <string>
 #include <utility>
 #include <vector>
@@ -99,6 +100,21 @@ struct GateDecisionMsg {
   double s_k = 0, delta_scale = 0;
   int64_t teacher_version = 0, accepted = 0, rejected = 0;
   bool sup_ok = false, scale_ok = false;
+};
+
+// MapSummary: what the mapper has built so far. `extent_min` / `extent_max`: bounds of the fused
+// cloud in the map frame; `drift_cm`: the sum of the chain links' inlier RMS residuals (error
+// accumulated along the chain); `latency_ms`: capture -> map update of the latest window;
+// `dropped_frames`: frames the live source dropped because its bounded queue was full.
+struct MapSummaryMsg {
+  std::string run_id;
+  int64_t frames = 0, windows = 0, points = 0, fragments = 0;
+  std::array<double, 3> extent_min{}, extent_max{};
+  double drift_cm = 0;
+  int64_t teacher_version = 0, dropped_frames = 0;
+  double latency_ms = 0;
+  int64_t timestamp_ns = 0;
+  std::string attrs_json;
 };
 
 // Heartbeat of service `service` (the key: one live instance per service).

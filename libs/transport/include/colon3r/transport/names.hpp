@@ -16,6 +16,8 @@
 //   colon3r/TeacherWeightsRequest  (internal)       control    re-requests of chunks
 //   colon3r/Heartbeat              HeartbeatMsg     status     keyed by service; liveliness 2 s
 //   colon3r/Control                ControlMsg       control    stop / checkpoint / ...
+//   colon3r/LiveWindow             WindowMsg        stream     live frames formed into windows
+//   colon3r/MapSummary             MapSummaryMsg    state      the mapper's latest summary
 //
 // QoS classes (qos.hpp has the exact settings):
 //   work     reliable, blocking write (10 s), KEEP_ALL + resource limits, volatile
@@ -39,5 +41,7 @@ inline constexpr const char kTeacherWeightsChunkTopic[] = "colon3r/TeacherWeight
 inline constexpr const char kTeacherWeightsRequestTopic[] = "colon3r/TeacherWeightsRequest";
 inline constexpr const char kHeartbeatTopic[] = "colon3r/Heartbeat";
 inline constexpr const char kControlTopic[] = "colon3r/Control";
+inline constexpr const char kLiveWindowTopic[] = "colon3r/LiveWindow";
+inline constexpr const char kMapSummaryTopic[] = "colon3r/MapSummary";
 
 }  // namespace colon3r::transport
