@@ -43,6 +43,35 @@ if(NOT COLON3R_XXHASH_INCLUDE_DIR)
   message(FATAL_ERROR "xxhash.h not found: install libxxhash-dev (tools/setup.sh)")
 endif()
 
+# nanoflann (header-only k-d trees; Debian's libnanoflann-dev ships the CMake config with the
+# nanoflann::nanoflann target): the exact nearest neighbours of the map metrics (chamfer, coverage).
+find_package(nanoflann CONFIG QUIET)
+if(NOT TARGET nanoflann::nanoflann)
+  message(FATAL_ERROR "nanoflann not found: install libnanoflann-dev (tools/setup.sh)")
+endif()
+
+# cpp-httplib 0.11 (Debian's compiled libcpp-httplib, no CMake config): the gate's dashboard. The
+# library was built with OpenSSL, zlib and brotli support, and those macros change its classes'
+# layout, so every includer must define them too (its pkg-config Cflags); hence their headers.
+find_path(COLON3R_HTTPLIB_INCLUDE_DIR httplib.h)
+find_library(COLON3R_HTTPLIB_LIBRARY cpp-httplib)
+find_path(COLON3R_OPENSSL_INCLUDE_DIR openssl/ssl.h)
+find_path(COLON3R_OPENSSL_CONF_DIR openssl/configuration.h PATH_SUFFIXES x86_64-linux-gnu)
+find_path(COLON3R_BROTLI_INCLUDE_DIR brotli/decode.h)
+foreach(_v HTTPLIB_INCLUDE_DIR HTTPLIB_LIBRARY OPENSSL_INCLUDE_DIR OPENSSL_CONF_DIR BROTLI_INCLUDE_DIR)
+  if(NOT COLON3R_${_v})
+    message(FATAL_ERROR "cpp-httplib not usable (COLON3R_${_v} not found): install "
+                        "libcpp-httplib-dev, libssl-dev and libbrotli-dev (tools/setup.sh)")
+  endif()
+endforeach()
+add_library(colon3r_httplib INTERFACE)
+target_include_directories(colon3r_httplib SYSTEM INTERFACE ${COLON3R_HTTPLIB_INCLUDE_DIR}
+  ${COLON3R_OPENSSL_INCLUDE_DIR} ${COLON3R_OPENSSL_CONF_DIR} ${COLON3R_BROTLI_INCLUDE_DIR})
+target_compile_definitions(colon3r_httplib INTERFACE CPPHTTPLIB_OPENSSL_SUPPORT
+  CPPHTTPLIB_ZLIB_SUPPORT CPPHTTPLIB_BROTLI_SUPPORT)
+target_link_libraries(colon3r_httplib INTERFACE ${COLON3R_HTTPLIB_LIBRARY} ZLIB::ZLIB Threads::Threads)
+add_library(httplib::httplib ALIAS colon3r_httplib)
+
 # Images: colon3r::data decodes and encodes PNG, TIFF and JPEG itself (libpng, libtiff, libjpeg) and
 # uses OpenCV only for cv::Mat and imgproc. Video containers other than the MJPG AVI that
 # colon3r::data reads and writes natively go through OpenCV's videoio when it is there
@@ -83,6 +112,20 @@ endif()
 set(COLON3R_HAVE_VIDEOIO OFF)
 if(TARGET opencv_videoio)
   set(COLON3R_HAVE_VIDEOIO ON)
+endif()
+
+# The map (colon3r::mapping): tinygltf writes map.glb (Debian ships it as a shared library with a
+# CMake config); Open3D's scalable TSDF + marching cubes gives the surface. Both are optional: the
+# GPU machine has neither, and the map is then written without map.glb / without a surface.
+find_package(TinyGLTF QUIET)
+set(COLON3R_HAVE_TINYGLTF OFF)
+if(TARGET TinyGLTF::TinyGLTF)
+  set(COLON3R_HAVE_TINYGLTF ON)
+endif()
+find_package(Open3D QUIET)
+set(COLON3R_HAVE_OPEN3D OFF)
+if(TARGET Open3D::Open3D)
+  set(COLON3R_HAVE_OPEN3D ON)
 endif()
 
 set(COLON3R_WITH_CUDA OFF)

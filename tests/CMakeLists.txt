@@ -49,6 +49,9 @@ endif()
 file(GLOB _mapping_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mapping/*_test.cpp)
 if(_mapping_tests AND TARGET colon3r::mapping)
   colon3r_add_test(mapping SOURCES ${_mapping_tests} DEPS colon3r::mapping)
+  # map_write_test.cpp expects map.glb exactly when the library writes it.
+  target_compile_definitions(mapping_test PRIVATE
+    COLON3R_HAVE_TINYGLTF=$<BOOL:${COLON3R_HAVE_TINYGLTF}>)
 endif()
 
 file(GLOB _adaptation_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/adaptation/*_test.cpp)
@@ -68,13 +71,25 @@ if(_report_tests AND TARGET colon3r::report)
   target_include_directories(report_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/pipeline)
 endif()
 
+# services/common's pieces without DDS traffic (the Prometheus text format) and the gate's
+# dashboard state, compiled from services/gate.
+file(GLOB _service_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/service/*_test.cpp)
+if(_service_tests AND TARGET colon3r::service_runtime)
+  colon3r_add_test(service SOURCES ${_service_tests} ${PROJECT_SOURCE_DIR}/services/gate/dashboard.cpp
+    DEPS colon3r::service_runtime nlohmann_json::nlohmann_json)
+  target_include_directories(service_test PRIVATE ${PROJECT_SOURCE_DIR}/services/gate)
+endif()
+
 # CLI tests spawn the real `colon3r` binary; they find it through COLON3R_CLI.
 file(GLOB _cli_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cpp)
 if(NOT TARGET colon3r::pipeline)  # these drive data / pipeline commands
   list(FILTER _cli_tests EXCLUDE REGEX "cli_(data|eval|train)[a-z_]*_test\\.cpp$")
 endif()
+if(NOT TARGET colon3r::mapping)  # eval-map's test builds its ground-truth maps with the library
+  list(FILTER _cli_tests EXCLUDE REGEX "cli_eval_map_test\\.cpp$")
+endif()
 if(NOT TARGET colon3r::service_runtime)  # the distributed run needs the transport and services
-  list(FILTER _cli_tests EXCLUDE REGEX "services_test\\.cpp$")
+  list(FILTER _cli_tests EXCLUDE REGEX "(services|dashboard|live_ingest)_test\\.cpp$")
 endif()
 if(_cli_tests)
   colon3r_add_test(integration SOURCES ${_cli_tests} DEPS colon3r::metrics colon3r::tensor
@@ -82,6 +97,19 @@ if(_cli_tests)
   if(TARGET colon3r::transport)
     target_link_libraries(integration_test PRIVATE colon3r::transport)
   endif()
+  target_link_libraries(integration_test PRIVATE httplib::httplib)  # dashboard_test.cpp's client
+  if(TARGET colon3r::mapping)
+    target_link_libraries(integration_test PRIVATE colon3r::mapping)
+  endif()
   target_compile_definitions(integration_test PRIVATE COLON3R_CLI="$<TARGET_FILE:colon3r>")
   add_dependencies(integration_test colon3r)
+endif()
+
+# The live-latency bench once, as a smoke test: a short simulated video through capture -> windows
+# -> tiny VGGT -> map (the numbers belong to the bench, tools/bench/live_latency.cpp).
+if(TARGET live_latency)
+  set(_live_dir ${CMAKE_BINARY_DIR}/test-data/live_latency)
+  add_test(NAME bench.live_latency_smoke
+    COMMAND sh -c "rm -rf '${_live_dir}' && '$<TARGET_FILE:colon3r>' simulate --domain invivo --format video --frames 16 --seed 5 --size 140x112 --out '${_live_dir}/seq' >/dev/null && '$<TARGET_FILE:live_latency>' --video '${_live_dir}/seq/video.avi' --preset tiny --image-size 112 --json '${_live_dir}/latency.json' && test -s '${_live_dir}/latency.json'")
+  set_tests_properties(bench.live_latency_smoke PROPERTIES TIMEOUT 300)
 endif()

@@ -38,6 +38,9 @@ if(TARGET colon3r::service_runtime)
   # `colon3r launch` starts the services built beside it.
   add_dependencies(colon3r colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student
                    colon3r-gate)
+  if(TARGET colon3r-mapper)
+    add_dependencies(colon3r colon3r-mapper)
+  endif()
 endif()
 set_target_properties(colon3r PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 add_subdirectory(bench)

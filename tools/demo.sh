@@ -64,7 +64,8 @@ echo "== stage 1: colon3r train-source --config $CONFIG"
 # `colon3r launch`, lockstep: the same result as `colon3r adapt`, bit for bit.
 echo "== baseline: colon3r launch --config $CONFIG --adapt-mode source_only (ingest + student)"
 "$BIN" launch --config "$CONFIG" --adapt-mode source_only
-echo "== Colon3R: colon3r launch --config $CONFIG --adapt-mode colon3r (the five services)"
+echo "== Colon3R: colon3r launch --config $CONFIG --adapt-mode colon3r (the five services + mapper)"
+echo "   dashboard: http://127.0.0.1:8765/ while it runs (URL in $OUT/dashboard.url)"
 "$BIN" launch --config "$CONFIG" --adapt-mode colon3r
 t2=$(date +%s)
 
@@ -79,11 +80,26 @@ for ckpt in theta0 source_only colon3r; do
     rows+=(--row "$ckpt/$domain=$report/metrics.json")
   done
 done
+echo "== maps of the held-out target sequences: colon3r reconstruct + colon3r eval-map"
+for ckpt in source_only colon3r; do
+  "$BIN" reconstruct --checkpoint "$OUT/checkpoints/$ckpt.safetensors" --config "$CONFIG" \
+    --data "$DATA/heldout/invivo" --format video --out "$OUT/maps/$ckpt" >/dev/null
+  "$BIN" eval-map --map "$OUT/maps/$ckpt" --data "$DATA/heldout/invivo" --format video \
+    > "$OUT/maps/$ckpt/quality.md"
+done
+ln -sfn maps/colon3r/seq101 "$OUT/map"
 t3=$(date +%s)
 "$BIN" compare "${rows[@]}" | tee "$OUT/table.md"
+for ckpt in source_only colon3r; do
+  echo
+  echo "map quality, $ckpt (held-out in-vivo sequences):"
+  cat "$OUT/maps/$ckpt/quality.md"
+done
 echo
 echo "simulate $((t1 - t0)) s, train $((t2 - t1)) s, eval $((t3 - t2)) s, total $((t3 - t0)) s"
 echo "checkpoints: $OUT/checkpoints/{theta0,source_only,colon3r}.safetensors"
 echo "gate log:    $OUT/logs/colon3r.jsonl (decisions: $OUT/logs/colon3r.gate.jsonl)"
 echo "services:    $OUT/services.json, logs under $OUT/logs/services/"
 echo "reports:     $OUT/reports/<checkpoint>/<domain>/report.html"
+echo "map:         $OUT/map/ (map.ply, map.glb, map.png, trajectory.txt), every map under $OUT/maps/"
+echo "live map:    $OUT/maps/live-<mode>/ (colon3r-mapper during stage 2)"

@@ -6,4 +6,4 @@ file(GLOB _report_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cp
 colon3r_add_library(report
   SOURCES ${_report_sources}
   PUBLIC_DEPS colon3r::pipeline colon3r::reliability colon3r::data colon3r::metrics colon3r::core
-  PRIVATE_DEPS ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+  PRIVATE_DEPS colon3r::mapping ${OpenCV_LIBS} nlohmann_json::nlohmann_json)

@@ -15,6 +15,7 @@
 #include "colon3r/training/gate.hpp"
 #include "colon3r/transport/names.hpp"
 #include "colon3r/transport/qos.hpp"
+#include "dashboard.hpp"
 
 namespace colon3r::service {
 namespace fs = std::filesystem;
@@ -115,15 +116,20 @@ Status RunGate(ServiceContext& c) {
   RETURN_IF_ERROR(waitset.Attach(stats_reader));
   RETURN_IF_ERROR(waitset.Attach(control.reader()));
   RETURN_IF_ERROR(waitset.AttachGuard(*c.stop));
+  // Heartbeats and map summaries reach the dashboard through Poll() at least every 500 ms.
+  ASSIGN_OR_RETURN(Dashboard dashboard, Dashboard::Start(c, options));
+  for (const auto& [k, d] : decided) dashboard.state().OnDecision(d, DashboardClock::now());
 
   while (!c.shutdown->requested()) {
     RETURN_IF_ERROR(heartbeat.Beat("ready", gate.last_update()));
     ASSIGN_OR_RETURN(const bool woke, waitset.Wait(std::chrono::milliseconds(500)));
+    RETURN_IF_ERROR(dashboard.Poll());
     if (!woke) continue;
     RETURN_IF_ERROR(control.Poll().status());
     if (control.state().done) break;
     ASSIGN_OR_RETURN(auto samples, stats_reader.Take());
     for (const transport::GateStatsMsg& s : samples) {
+      dashboard.state().OnStats(s, DashboardClock::now());
       if (s.update == gate.last_update() + 1) {
         const training::GateDecision d = gate.Decide(s.update, s.s_k, s.delta_scale);
         RETURN_IF_ERROR(log.Write(DecisionLine(d)));
@@ -136,6 +142,7 @@ Status RunGate(ServiceContext& c) {
                                      {"rejected", st.rejected}}
                           .dump()}}));
         decided[d.update] = d;
+        dashboard.state().OnDecision(d, DashboardClock::now());
         c.log->info("decision update={} action={} q={} s_k={:.4f} delta_scale={:.4f} "
                     "teacher_version={} accepted={} rejected={}",
                     d.update, training::GateActionName(d.action), d.q, d.s_k, d.delta_scale,

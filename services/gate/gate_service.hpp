@@ -4,8 +4,12 @@
 // trainer restarted from an older state file, or a lost decision) is answered with the stored
 // decision; one beyond the next update is rejected and logged.
 //
-// Files: <run>/logs/<mode>.gate.jsonl (one decision per line) and
-//        <run>/checkpoints/<mode>.gate.state.safetensors (counters, no tensors).
+// It also serves the operators' dashboard (dashboard.hpp: /metrics, /api/state, a live page) on
+// pipeline.dashboard.bind:port, localhost by default.
+//
+// Files: <run>/logs/<mode>.gate.jsonl (one decision per line),
+//        <run>/checkpoints/<mode>.gate.state.safetensors (counters, no tensors) and
+//        <run>/dashboard.url (the dashboard's URL, once it listens).
 #pragma once
 
 #include "colon3r/core/status.hpp"

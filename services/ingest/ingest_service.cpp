@@ -2,6 +2,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <set>
 
@@ -10,10 +11,13 @@
 #include "colon3r/service/wire.hpp"
 #include "colon3r/transport/names.hpp"
 #include "colon3r/transport/qos.hpp"
+#include "live_ingest.hpp"
 
 namespace colon3r::service {
+namespace {
 
-Status RunIngest(ServiceContext& c) {
+// The training path: datasets, manifest, and the windows of every update the trainer asks for.
+Status ServeTraining(ServiceContext& c, Heartbeat& heartbeat) {
   ASSIGN_OR_RETURN(const adaptation::AdaptationRun run,
                    adaptation::AdaptationRun::FromConfig(c.config, c.run_options));
   ASSIGN_OR_RETURN(const data::WindowDataset source, adaptation::LoadSourceWindows(run));
@@ -30,7 +34,6 @@ Status RunIngest(ServiceContext& c) {
                                              *c.participant, kRunManifestTopic,
                                              transport::QosClass::kState));
   ASSIGN_OR_RETURN(ControlReader control, ControlReader::Create(c));
-  ASSIGN_OR_RETURN(Heartbeat heartbeat, Heartbeat::Create(c));
   ASSIGN_OR_RETURN(transport::WaitSet waitset, transport::WaitSet::Create(*c.participant));
   RETURN_IF_ERROR(waitset.Attach(control.reader()));
   RETURN_IF_ERROR(waitset.AttachGuard(*c.stop));
@@ -80,7 +83,46 @@ Status RunIngest(ServiceContext& c) {
     }
     served.erase(served.begin(), served.lower_bound(s.update));
   }
-  RETURN_IF_ERROR(heartbeat.Beat("done", control.state().update));
+  return heartbeat.Beat("done", control.state().update);
+}
+
+// A node without trainer-side data: only the live path runs; heartbeats until its stream ends.
+Status WaitForLive(ServiceContext& c, Heartbeat& heartbeat, const LiveIngest& live) {
+  ASSIGN_OR_RETURN(transport::WaitSet waitset, transport::WaitSet::Create(*c.participant));
+  RETURN_IF_ERROR(waitset.AttachGuard(*c.stop));
+  while (!c.shutdown->requested() && !live.finished()) {
+    RETURN_IF_ERROR(heartbeat.Beat("working"));
+    ASSIGN_OR_RETURN(const bool woke, waitset.Wait(std::chrono::milliseconds(200)));
+    (void)woke;
+  }
+  return OkStatus();
+}
+
+}  // namespace
+
+Status RunIngest(ServiceContext& c) {
+  const bool training = c.config.data().source_size() > 0;
+  const bool live = !c.config.pipeline().live().kind().empty();
+  if (!training && !live) {
+    return InvalidArgumentError(
+        "ingest: nothing to serve: data.source has no dataset and pipeline.live.kind is empty");
+  }
+  ASSIGN_OR_RETURN(Heartbeat heartbeat, Heartbeat::Create(c));
+  std::unique_ptr<LiveIngest> live_path;
+  if (live) {
+    ASSIGN_OR_RETURN(live_path, LiveIngest::Start(c));
+  }
+  const Status served =
+      training ? ServeTraining(c, heartbeat) : WaitForLive(c, heartbeat, *live_path);
+  // After the training path the live stream runs on until it ends (or the launch stops us).
+  if (training && live_path != nullptr && served.ok()) {
+    const Status waited = WaitForLive(c, heartbeat, *live_path);
+    if (!waited.ok()) c.log->warn("live: {}", waited.ToString());
+  }
+  const Status live_status = live_path != nullptr ? live_path->Stop() : OkStatus();
+  RETURN_IF_ERROR(served);
+  RETURN_IF_ERROR(live_status);
+  if (live_path != nullptr) RETURN_IF_ERROR(heartbeat.Beat("done"));
   return OkStatus();
 }
 

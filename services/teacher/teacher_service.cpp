@@ -22,27 +22,6 @@ struct PendingWindow {
   data::WindowTensors window;
 };
 
-// Copies a snapshot into the teacher's tensors; InvalidArgument naming the tensor when the
-// snapshot does not hold exactly the teacher's trainable tensors.
-Status ApplySnapshot(const transport::WeightsSnapshot& s, const model::NamedTensors& tensors) {
-  if (s.tensors.size() != tensors.size()) {
-    return InvalidArgumentError("topic " + std::string(transport::kTeacherWeightsManifestTopic) +
-                                " field entries: " + std::to_string(s.tensors.size()) +
-                                " tensors, the teacher has " + std::to_string(tensors.size()));
-  }
-  c10::NoGradGuard no_grad;
-  for (const auto& [name, t] : tensors) {
-    const at::Tensor* src = transport::FindTensor(s.tensors, name);
-    if (src == nullptr || src->sizes() != t.sizes() || src->scalar_type() != t.scalar_type()) {
-      return InvalidArgumentError("topic " + std::string(transport::kTeacherWeightsManifestTopic) +
-                                  " field entries[" + name +
-                                  "]: missing or of another shape / dtype");
-    }
-  }
-  for (const auto& [name, t] : tensors) t.copy_(*transport::FindTensor(s.tensors, name));
-  return OkStatus();
-}
-
 }  // namespace
 
 Status RunTeacher(ServiceContext& c) {

@@ -13,3 +13,12 @@ if(TARGET colon3r::transport)
   target_compile_definitions(transport_bench PRIVATE COLON3R_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   set_target_properties(transport_bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 endif()
+
+# Live path latency (capture -> window -> prediction -> map update) over a video played at its real
+# frame rate; tests/CMakeLists.txt runs it once as a smoke test (the numbers belong to the bench).
+if(TARGET colon3r::mapping)
+  add_executable(live_latency live_latency.cpp)
+  target_link_libraries(live_latency PRIVATE colon3r::flags colon3r::mapping colon3r::data
+                        colon3r::model colon3r::tensor colon3r::core nlohmann_json::nlohmann_json)
+  set_target_properties(live_latency PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+endif()

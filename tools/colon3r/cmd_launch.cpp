@@ -82,6 +82,7 @@ Status RunLaunch(const Flags& flags) {
   if (ec) return IoError("cannot create '" + log_dir.string() + "': " + ec.message());
 
   std::vector<std::string> names = {"ingest"};
+  if (!config.pipeline().live().kind().empty()) names.push_back("mapper");  // the live map
   if (adaptation::TraitsOf(mode).target) names.insert(names.end(), {"teacher", "reliability", "gate"});
   names.push_back("student");
   std::vector<std::string> args = {"--config", flags.Get("config"), "--run-id", run_id,

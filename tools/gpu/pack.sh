@@ -2,7 +2,8 @@
 # Run HERE (Debian 12): packs what the GPU machine lacks, to be carried there with the device
 # tool (carry: [".debs", ".deps/shared"]), both git-ignored:
 #  * .debs/: the Debian packages of GoogleTest, Cyclone DDS + iceoryx, OpenCV core + imgproc,
-#    libpng / libtiff / libjpeg with headers, and protobuf as a fallback (about 20 MiB);
+#    libpng / libtiff / libjpeg with headers, cpp-httplib, nanoflann, tinygltf, and protobuf as a
+#    fallback (about 25 MiB);
 #    .debs/fallback/: runtime libraries the GPU machine's Ubuntu usually has already (X11 client,
 #    BLAS/LAPACK, TBB, compression); build.sh unpacks one only when ldconfig lacks its library;
 #  * .deps/shared/fixtures: a copy of ../shared/fixtures for the tests (about 17 MiB), since
@@ -20,11 +21,18 @@ PACKAGES=(
   # the image codecs it calls itself; the runtime libraries match the headers, so always unpacked.
   libopencv-core406 libopencv-core-dev libopencv-imgproc406 libopencv-imgproc-dev
   libpng16-16 libpng-dev libtiff6 libtiff-dev libjpeg62-turbo libjpeg62-turbo-dev zlib1g-dev
+  # The gate's dashboard: cpp-httplib, compiled with OpenSSL / zlib / brotli support, so its
+  # header needs their headers (the runtime libraries are in FALLBACK: Ubuntu has them).
+  libcpp-httplib-dev libcpp-httplib0.11 libssl-dev libbrotli-dev
+  # The map: nanoflann k-d trees (header-only) and tinygltf for map.glb (Open3D's surface is not
+  # carried: its closure is far beyond the 64 MiB, so maps there have no surface mesh).
+  libnanoflann-dev libtinygltf-dev libtinygltf2d libstb0
 )
 FALLBACK=(
   libglx0 libglvnd0 libx11-6 libxcb1 libxau6 libxdmcp6 libbsd0 libmd0
   liblapack3 libblas3 libgfortran5 libtbb12 libtbbmalloc2
   libdeflate0 libjbig0 liblerc4 libwebp7 libzstd1 liblzma5
+  libssl3 libbrotli1
 )
 rm -rf .debs .deps/shared/fixtures
 mkdir -p .debs/fallback .deps/shared

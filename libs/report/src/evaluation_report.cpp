@@ -340,7 +340,8 @@ Status WriteEvaluationReport(const EvaluationResult& result, const std::string& 
         ply = "ply/" + stem + "_pred.ply";
         ASSIGN_OR_RETURN(
             const int64_t vertices,
-            WritePly(w.prediction.world_points, ColorsOf(w.window), (root / ply).string()));
+            WritePly(w.prediction.world_points, ColorsOf(w.window), (root / ply).string(),
+                     at::Tensor(), "Colon3R predicted pointmap (first camera frame, OpenCV axes)"));
         log->info("report ply={} vertices={}", ply, vertices);
       }
       drawn.push_back(std::move(d));

@@ -1,6 +1,6 @@
 // Pictures and point files of the reports (private to colon3r::report): colour-mapped
-// depth strips, point-cloud snapshots from a virtual camera, PNG and PLY writers. Images are
-// OpenCV BGR CV_8UC3 unless stated otherwise.
+// depth strips, point-cloud snapshots from a virtual camera and PLY (colon3r::mapping's), PNG
+// writers. Images are OpenCV BGR CV_8UC3 unless stated otherwise.
 #pragma once
 
 #include <ATen/ATen.h>
@@ -9,6 +9,7 @@
 #include <string>
 
 #include "colon3r/core/status.hpp"
+#include "colon3r/mapping/point_cloud_render.hpp"
 #include "colon3r/metrics/report.hpp"
 
 namespace colon3r::report {
@@ -28,14 +29,10 @@ void Label(cv::Mat* tile, const std::string& text);
 // true (mask undefined = all); NaN when there is none. For colour ranges, not for metrics.
 double MaskedPercentile(const at::Tensor& values, const at::Tensor& mask, double q);
 
-// Renders points [N,3] (float, any frame, OpenCV axes: y down, z forward) with colours [N,3]
-// uint8 RGB into a width x height image seen by an oblique virtual pinhole camera (50 degrees
-// horizontal field of view) that looks at the points' centroid from above-right-behind the
-// first camera, at a distance that frames 95% of the points. Each point is a 3x3 splat resolved
-// by a z-buffer (nearest wins) and dimmed with distance; `path` [K,3] (optional) is drawn as a
-// polyline with dots (e.g. the camera centres). Non-finite points are skipped.
-cv::Mat RenderPointCloud(const at::Tensor& points, const at::Tensor& colors, int width, int height,
-                         const at::Tensor& path = at::Tensor());
+// The point-cloud snapshot and the PLY writer are colon3r::mapping's (the map renders and writes
+// its clouds with the same code).
+using mapping::RenderPointCloud;
+using mapping::WritePly;
 
 // Plain text (no outline) with its baseline-left corner at `origin`, FONT_HERSHEY_SIMPLEX.
 void Text(cv::Mat* image, const std::string& text, cv::Point origin, double scale,
@@ -59,11 +56,5 @@ Status MakeDirs(const std::string& path);
 // PNG-encodes `image` and writes it atomically. Internal when encoding fails, IoError naming the
 // path when writing does.
 Status WritePng(const cv::Mat& image, const std::string& path);
-
-// Binary little-endian PLY with float x, y, z and uchar red, green, blue of points [N,3] (float)
-// and colours [N,3] (uint8 RGB), written atomically; points with a non-finite coordinate are
-// dropped. Returns the number of vertices written.
-Result<int64_t> WritePly(const at::Tensor& points, const at::Tensor& colors,
-                         const std::string& path);
 
 }  // namespace colon3r::report

@@ -22,6 +22,7 @@ const config::ServiceConfig& ServiceConfigOf(const config::PipelineConfig& p,
   if (service == "reliability") return p.reliability();
   if (service == "student") return p.student();
   if (service == "gate") return p.gate();
+  if (service == "mapper") return p.mapper();
   return config::ServiceConfig::default_instance();
 }
 

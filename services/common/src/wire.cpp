@@ -1,11 +1,13 @@
 #include "colon3r/service/wire.hpp"
 
+#include <c10/core/GradMode.h>
 #include <c10/util/Exception.h>
 
 #include <cstring>
 #include <nlohmann/json.hpp>
 
 #include "colon3r/core/safetensors.hpp"
+#include "colon3r/transport/names.hpp"
 
 namespace colon3r::service {
 namespace {
@@ -242,6 +244,25 @@ Result<training::GateDecision> FromGateDecisionMsg(const std::string& topic,
   d.sup_ok = m.sup_ok;
   d.scale_ok = m.scale_ok;
   return d;
+}
+
+Status ApplySnapshot(const transport::WeightsSnapshot& s, const model::NamedTensors& tensors) {
+  if (s.tensors.size() != tensors.size()) {
+    return InvalidArgumentError("topic " + std::string(transport::kTeacherWeightsManifestTopic) +
+                                " field entries: " + std::to_string(s.tensors.size()) +
+                                " tensors, the teacher has " + std::to_string(tensors.size()));
+  }
+  c10::NoGradGuard no_grad;
+  for (const auto& [name, t] : tensors) {
+    const at::Tensor* src = transport::FindTensor(s.tensors, name);
+    if (src == nullptr || src->sizes() != t.sizes() || src->scalar_type() != t.scalar_type()) {
+      return InvalidArgumentError("topic " + std::string(transport::kTeacherWeightsManifestTopic) +
+                                  " field entries[" + name +
+                                  "]: missing or of another shape / dtype");
+    }
+  }
+  for (const auto& [name, t] : tensors) t.copy_(*transport::FindTensor(s.tensors, name));
+  return OkStatus();
 }
 
 }  // namespace colon3r::service

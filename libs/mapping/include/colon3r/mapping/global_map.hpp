@@ -39,10 +39,16 @@ struct MapOptions {
   double tsdf_truncation_cm = 0.6;
   uint64_t seed = 0;  // RANSAC sampling (deterministic)
   static MapOptions FromConfig(const config::MapConfig& config, int window_frames, uint64_t seed);
+  // The stride in frames (stride 0 = half a window, at least 1).
+  int EffectiveStride() const;
+  // InvalidArgument naming the field and the violated constraint (the same as the configuration's
+  // map block: config.cpp).
+  Status Validate() const;
 };
 
 // One window's prediction in its own frame (first camera = identity), CPU. Frame ids are the
 // frames' indices in their sequence, strictly increasing; consecutive windows share frame ids.
+// A map holds one sequence: every window of a GlobalMap has the first window's `sequence`.
 struct WindowPrediction {
   std::string sequence;
   std::vector<int64_t> frame_ids;  // [S]
@@ -90,16 +96,22 @@ struct FusedCloud {
   at::Tensor confidence;  // [N] float32: summed confidence weight of the voxel
 };
 
+// Not thread-safe: one thread adds windows; const methods may run concurrently with each other.
 class GlobalMap {
  public:
+  // COLON3R_CHECKs options.Validate() (configurations are validated when read).
   explicit GlobalMap(MapOptions options);
   ~GlobalMap();
   GlobalMap(GlobalMap&&) noexcept;
   GlobalMap& operator=(GlobalMap&&) noexcept;
 
   // Chains `window` to the previous one (Sim(3) on the confident points of their shared frames)
-  // and fuses its confident points. InvalidArgument naming the field for bad shapes / dtypes or
-  // non-increasing frame ids.
+  // and fuses its confident points (and, with a surface, integrates its confident depth).
+  // Correspondences: the same pixel of a shared frame where both windows are confident,
+  // destination = the previous window's point in the map; at most max_correspondences, taken at
+  // a constant step. Fewer than min_correspondences RANSAC inliers (or no shared frame) starts a
+  // new fragment placed at the previous window's Sim(3) (a warning is logged). InvalidArgument
+  // naming the field for bad shapes / dtypes, non-increasing frame ids or another sequence.
   Result<ChainLink> AddWindow(const WindowPrediction& window);
 
   const std::vector<ChainLink>& links() const;
@@ -109,8 +121,10 @@ class GlobalMap {
   MapSummary Summary() const;
   const MapOptions& options() const;
 
+  // True when this build has a surface (Open3D).
+  static bool SurfaceSupported();
   // The surface mesh (TSDF of the windows' depth, marching cubes) when built with Open3D and
-  // options().surface; std::nullopt otherwise.
+  // options().surface and a window had depth; std::nullopt otherwise. Extracted on each call.
   struct Mesh {
     at::Tensor vertices;  // [V,3] float32
     at::Tensor colors;    // [V,3] uint8

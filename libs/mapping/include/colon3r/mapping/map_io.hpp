@@ -23,7 +23,15 @@ Status WriteMap(const GlobalMap& map, const std::string& dir);
 
 // Readers of the files WriteMap writes (and of TUM files of other tools), with errors naming the
 // file, the line / element and what was expected.
+// PLY: binary little-endian or ASCII; the vertex element needs x y z (float or double) and may
+// have red green blue (uchar; absent: 0) and confidence (float; absent: 1) and any other scalar
+// properties (skipped); other elements are skipped (before the vertices: scalar ones only, in
+// binary). NotFound for a missing file, DataLoss naming "<file> line N" for a bad header line and
+// the incomplete vertex for truncated data.
 Result<FusedCloud> ReadPointCloudPly(const std::string& path);
+// TUM: blank lines and '#' comments skipped; frame_id = the pose's index in the file, s = 1, the
+// quaternion normalised. DataLoss "<file>:<line>: ..." for a line that is not 8 finite numbers
+// or has a zero quaternion.
 Result<std::vector<FramePose>> ReadTumTrajectory(const std::string& path);
 
 }  // namespace colon3r::mapping

@@ -19,6 +19,12 @@
 //   colon3r/LiveWindow             WindowMsg        stream     live frames formed into windows
 //   colon3r/MapSummary             MapSummaryMsg    state      the mapper's latest summary
 //
+// colon3r/LiveWindow (colon3r-ingest's live path, services/ingest/live_ingest.hpp): a window has
+// update = 0, slot = 0, window_index = running number, sequence = source name, start = first frame
+// id, tensors images [S,3,H,W] F32, frame_ids [S] I64, timestamps [S] F64 (s), capture_ns [S] I64
+// and published_ns [1] I64 (CLOCK_REALTIME). The end-of-stream marker has slot = -1, window_index =
+// windows published, update = frames captured, start = frames dropped by the queue, no tensors.
+//
 // QoS classes (qos.hpp has the exact settings):
 //   work     reliable, blocking write (10 s), KEEP_ALL + resource limits, volatile
 //   stream   reliable, KEEP_LAST 2 (latest wins), volatile

@@ -9,6 +9,7 @@
 #include "colon3r/adaptation/records.hpp"
 #include "colon3r/core/status.hpp"
 #include "colon3r/data/window_tensors.hpp"
+#include "colon3r/model/parameter_groups.hpp"
 #include "colon3r/training/gate.hpp"
 #include "colon3r/transport/messages.hpp"
 
@@ -49,6 +50,10 @@ Result<training::GateDecision> FromGateDecisionMsg(const std::string& topic,
 // and every last bit survive.
 uint64_t DoubleBits(double v);
 double DoubleFromBits(uint64_t bits);
+
+// Copies a TeacherWeights snapshot into a teacher's trainable tensors (teacher, mapper);
+// InvalidArgument naming the tensor when the snapshot does not hold exactly those tensors.
+Status ApplySnapshot(const transport::WeightsSnapshot& snapshot, const model::NamedTensors& tensors);
 
 // Tensors moved to the CPU (the wire carries host memory); `device` tensors unchanged on CPU.
 adaptation::TensorList ToCpu(const adaptation::TensorList& tensors);
