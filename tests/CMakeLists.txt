@@ -86,10 +86,10 @@ if(NOT TARGET colon3r::pipeline)  # these drive data / pipeline commands
   list(FILTER _cli_tests EXCLUDE REGEX "cli_(data|eval|train)[a-z_]*_test\\.cpp$")
 endif()
 if(NOT TARGET colon3r::mapping)  # eval-map's test builds its ground-truth maps with the library
-  list(FILTER _cli_tests EXCLUDE REGEX "cli_eval_map_test\\.cpp$")
+  list(FILTER _cli_tests EXCLUDE REGEX "(cli_eval_map|live_map)_test\\.cpp$")
 endif()
 if(NOT TARGET colon3r::service_runtime)  # the distributed run needs the transport and services
-  list(FILTER _cli_tests EXCLUDE REGEX "(services|dashboard|live_ingest)_test\\.cpp$")
+  list(FILTER _cli_tests EXCLUDE REGEX "(services|dashboard|live_ingest|live_map)_test\\.cpp$")
 endif()
 if(_cli_tests)
   colon3r_add_test(integration SOURCES ${_cli_tests} DEPS colon3r::metrics colon3r::tensor

@@ -150,7 +150,7 @@ Result<Dashboard> Dashboard::Start(ServiceContext& c, const training::GateOption
   if (!p.live().kind().empty()) o.services.push_back("mapper");
   o.heartbeat_timeout_s = p.heartbeat_timeout_s();
   const fs::path run_dir = c.config.run().dir();
-  const fs::path map_dir = c.config.map().dir().empty() ? run_dir / "map" : fs::path(c.config.map().dir());
+  const fs::path map_dir = LiveMapDir(c.config);
   o.map_png = (map_dir / "map.png").string();
   auto state = std::make_shared<DashboardState>(std::move(o));
 

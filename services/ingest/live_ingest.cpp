@@ -73,7 +73,7 @@ Result<std::unique_ptr<LiveIngest>> LiveIngest::Start(ServiceContext& c) {
                    data::LiveWindower::Create(windowing, source->name()));
   ASSIGN_OR_RETURN(auto writer,
                    transport::Writer<transport::WindowMsg>::Create(
-                       *c.participant, transport::kLiveWindowTopic, transport::QosClass::kStream));
+                       *c.participant, transport::kLiveWindowTopic, transport::QosClass::kWork));
   c.log->info("live kind={} source={} fps={:.3f} queue_frames={} window={} stride={} size={}",
               live.kind(), source->name(), source->fps(), live.queue_frames(),
               windowing.window_frames, windowing.stride, windowing.prepare.image_size);
@@ -161,7 +161,14 @@ Status LiveIngest::Publish(const data::LiveWindow& w) {
                {"timestamps", at::tensor(at::ArrayRef<double>(w.timestamps_s), at::kDouble)},
                {"capture_ns", LongTensor(w.capture_ns)},
                {"published_ns", LongTensor({published_ns})}};
-  RETURN_IF_ERROR(writer_.Write(m));
+  // Work QoS: a mapper that falls behind blocks this write (never the capture thread, whose queue
+  // drops the oldest frames meanwhile), so consecutive windows keep sharing frames. A write that
+  // stays blocked past the QoS's blocking time loses this one window, logged, not the stream.
+  if (Status s = writer_.Write(m); !s.ok()) {
+    c_.log->warn("live window={} not delivered (topic {}): {}", w.index,
+                 transport::kLiveWindowTopic, s.message());
+    return OkStatus();
+  }
   const data::FrameQueue::Stats q = queue_.stats();
   c_.log->info("live window={} frames={}..{} dropped={} queue={} capture_to_publish_ms={:.1f}",
                w.index, w.frame_ids.front(), w.frame_ids.back(), q.dropped, q.depth,

@@ -161,10 +161,7 @@ Result<Mapper> MakeMapper(ServiceContext& c) {
   m.options = mapping::MapOptions::FromConfig(c.config.map(), c.config.window().frames(),
                                               c.config.seed());
   m.map.emplace(m.options);
-  // One run directory holds the runs of several adaptation modes: the live map of each its own.
-  m.dir = c.config.map().dir().empty()
-              ? fs::path(c.config.run().dir()) / "maps" / ("live-" + c.config.adaptation().mode())
-              : fs::path(c.config.map().dir());
+  m.dir = LiveMapDir(c.config);
   return m;
 }
 
@@ -175,7 +172,7 @@ Status RunMapper(ServiceContext& c) {
   const int64_t frames = c.config.window().frames();
   ASSIGN_OR_RETURN(auto live_reader, transport::Reader<transport::WindowMsg>::Create(
                                          *c.participant, transport::kLiveWindowTopic,
-                                         transport::QosClass::kStream, c.run_id));
+                                         transport::QosClass::kWork, c.run_id));
   ASSIGN_OR_RETURN(auto summary_writer, transport::Writer<transport::MapSummaryMsg>::Create(
                                             *c.participant, transport::kMapSummaryTopic,
                                             transport::QosClass::kState));

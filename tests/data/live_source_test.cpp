@@ -336,7 +336,10 @@ TEST(LiveImageFolder, TakesFilesWrittenWhileItRunsInNameOrderAndEndsAfterTheIdle
       EXPECT_GE(frames[i].timestamp_s, frames[i - 1].timestamp_s);
     }
   }
-  EXPECT_GE(idle, options.idle_timeout_s);
+  // The source's idle clock starts at its last activity (the poll that first saw the last file,
+  // a poll or more before Next() returned it), the test's when Next() returned: the stream must
+  // not end early, so a lower bound with slack for a loaded machine's scheduling.
+  EXPECT_GE(idle, options.idle_timeout_s - 0.5);
 }
 
 TEST(LiveImageFolder, MissingFolderIsNotFoundNamingTheField) {

@@ -170,11 +170,14 @@ TEST_F(LiveIngestTest, AVideoFileStreamsOverlappingWindowsAndAnEndMarkerOnAMappi
   auto participant = Join();
   ASSERT_TRUE(participant.ok()) << participant.status().ToString();
   auto reader = transport::Reader<transport::WindowMsg>::Create(
-      *participant, transport::kLiveWindowTopic, transport::QosClass::kStream, kRunId);
+      *participant, transport::kLiveWindowTopic, transport::QosClass::kWork, kRunId);
   ASSERT_TRUE(reader.ok()) << reader.status().ToString();
 
   CommandResult r;
-  std::thread ingest([&] { r = RunCommand(IngestBinary() + " --config " + config, true); });
+  // ctest runs the tests with COLON3R_LOG_LEVEL=warn; the per-window lines checked below are info.
+  std::thread ingest([&] {
+    r = RunCommand("COLON3R_LOG_LEVEL=info " + IngestBinary() + " --config " + config, true);
+  });
   const Received got = Read(*reader, [](const Received&) { return false; });
   ingest.join();
   ASSERT_EQ(r.exit_code, 0) << r.output;
@@ -213,14 +216,14 @@ TEST_F(LiveIngestTest, SigtermStopsALoopingSourceWithAnEndMarker) {
   auto participant = Join();
   ASSERT_TRUE(participant.ok()) << participant.status().ToString();
   auto reader = transport::Reader<transport::WindowMsg>::Create(
-      *participant, transport::kLiveWindowTopic, transport::QosClass::kStream, kRunId);
+      *participant, transport::kLiveWindowTopic, transport::QosClass::kWork, kRunId);
   ASSERT_TRUE(reader.ok()) << reader.status().ToString();
   const std::string log = dir_.File("ingest.log");
   const pid_t pid = fork();
   ASSERT_GE(pid, 0);
   if (pid == 0) {
-    const std::string cmd =
-        "exec " + IngestBinary() + " --config " + config + " > " + log + " 2>&1";
+    const std::string cmd = "export COLON3R_LOG_LEVEL=info; exec " + IngestBinary() +
+                            " --config " + config + " > " + log + " 2>&1";
     execl("/bin/sh", "sh", "-c", cmd.c_str(), nullptr);
     _exit(127);
   }

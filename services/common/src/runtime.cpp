@@ -3,6 +3,8 @@
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
+#include <filesystem>
+
 #include <nlohmann/json.hpp>
 
 #include "colon3r/adaptation/checkpointer.hpp"
@@ -24,6 +26,12 @@ const config::ServiceConfig& ServiceConfigOf(const config::PipelineConfig& p,
   if (service == "gate") return p.gate();
   if (service == "mapper") return p.mapper();
   return config::ServiceConfig::default_instance();
+}
+
+std::string LiveMapDir(const config::Colon3rConfig& config) {
+  if (!config.map().dir().empty()) return config.map().dir();
+  const std::filesystem::path run_dir = config.run().dir();
+  return (run_dir / "maps" / ("live-" + config.adaptation().mode())).string();
 }
 
 std::string DefaultRunId(const config::Colon3rConfig& config) {

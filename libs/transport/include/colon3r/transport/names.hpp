@@ -16,7 +16,9 @@
 //   colon3r/TeacherWeightsRequest  (internal)       control    re-requests of chunks
 //   colon3r/Heartbeat              HeartbeatMsg     status     keyed by service; liveliness 2 s
 //   colon3r/Control                ControlMsg       control    stop / checkpoint / ...
-//   colon3r/LiveWindow             WindowMsg        stream     live frames formed into windows
+//   colon3r/LiveWindow             WindowMsg        work       live frames formed into windows;
+//                                                              back-pressure reaches the frame
+//                                                              queue (drop-oldest), not capture
 //   colon3r/MapSummary             MapSummaryMsg    state      the mapper's latest summary
 //
 // colon3r/LiveWindow (colon3r-ingest's live path, services/ingest/live_ingest.hpp): a window has

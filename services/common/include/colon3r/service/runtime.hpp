@@ -36,6 +36,10 @@ inline constexpr const char kRunManifestTopic[] = "colon3r/RunManifest";
 const config::ServiceConfig& ServiceConfigOf(const config::PipelineConfig& pipeline,
                                              const std::string& service);
 
+// Where colon3r-mapper writes the live map (and the dashboard finds its map.png): map.dir, else
+// <run.dir>/maps/live-<adaptation.mode> (one run directory holds the runs of several modes).
+std::string LiveMapDir(const config::Colon3rConfig& config);
+
 // The run id of a configuration: pipeline.run_id, else "<mode>@<digest of run.dir>".
 std::string DefaultRunId(const config::Colon3rConfig& config);
 
