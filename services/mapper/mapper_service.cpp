@@ -114,6 +114,28 @@ struct Mapper {
     return OkStatus();
   }
 
+  // One LiveWindow message: an end-of-stream marker (true), a malformed window (logged, skipped)
+  // or a window mapped, with its summary published.
+  Result<bool> Handle(const transport::WindowMsg& msg, Heartbeat& heartbeat,
+                      transport::Writer<transport::MapSummaryMsg>& summary_writer) {
+    if (msg.slot < 0) {  // end of stream: `update` frames captured, `start` frames dropped
+      dropped = msg.start;
+      c->log->info("end of stream: windows={} frames={} dropped={}", msg.window_index, msg.update,
+                   msg.start);
+      return true;
+    }
+    auto w = FromLiveWindowMsg(msg, c->config.window().frames());
+    if (!w.ok()) {
+      c->log->warn("{} (window {}): rejected", w.status().message(), msg.window_index);
+      return false;
+    }
+    RETURN_IF_ERROR(heartbeat.Beat("working", map->Summary().windows));
+    RETURN_IF_ERROR(Add(*w, msg.sequence));
+    RETURN_IF_ERROR(
+        summary_writer.Write(ToSummaryMsg(c->run_id, map->Summary(), dropped, latency_ms, pass)));
+    return false;
+  }
+
   Status Add(const LiveWindow& w, const std::string& sequence) {
     if (!w.frame_ids.empty() && w.frame_ids.front() <= last_frame - options.window_frames) {
       // Frame ids went back: a looping source started a new pass.
@@ -169,7 +191,6 @@ Result<Mapper> MakeMapper(ServiceContext& c) {
 
 Status RunMapper(ServiceContext& c) {
   ASSIGN_OR_RETURN(Mapper m, MakeMapper(c));
-  const int64_t frames = c.config.window().frames();
   ASSIGN_OR_RETURN(auto live_reader, transport::Reader<transport::WindowMsg>::Create(
                                          *c.participant, transport::kLiveWindowTopic,
                                          transport::QosClass::kWork, c.run_id));
@@ -206,22 +227,8 @@ Status RunMapper(ServiceContext& c) {
     }
     ASSIGN_OR_RETURN(auto windows, live_reader.Take());
     for (const transport::WindowMsg& msg : windows) {
-      if (msg.slot < 0) {  // end of stream: `update` frames captured, `start` frames dropped
-        m.dropped = msg.start;
-        c.log->info("end of stream: windows={} frames={} dropped={}", msg.window_index,
-                    msg.update, msg.start);
-        ended = true;
-        continue;
-      }
-      auto w = FromLiveWindowMsg(msg, frames);
-      if (!w.ok()) {
-        c.log->warn("{} (window {}): rejected", w.status().message(), msg.window_index);
-        continue;
-      }
-      RETURN_IF_ERROR(heartbeat.Beat("working", m.map->Summary().windows));
-      RETURN_IF_ERROR(m.Add(*w, msg.sequence));
-      RETURN_IF_ERROR(summary_writer.Write(
-          ToSummaryMsg(c.run_id, m.map->Summary(), m.dropped, m.latency_ms, m.pass)));
+      ASSIGN_OR_RETURN(const bool end, m.Handle(msg, heartbeat, summary_writer));
+      ended = ended || end;
     }
   }
   RETURN_IF_ERROR(m.Write());

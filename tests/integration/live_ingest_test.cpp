@@ -227,6 +227,16 @@ TEST_F(LiveIngestTest, SigtermStopsALoopingSourceWithAnEndMarker) {
     execl("/bin/sh", "sh", "-c", cmd.c_str(), nullptr);
     _exit(127);
   }
+  // The looping ingest never ends by itself: SIGKILL it if the test leaves before its SIGTERM.
+  struct KillOnExit {
+    pid_t pid;
+    ~KillOnExit() {
+      if (pid > 0 && waitpid(pid, nullptr, WNOHANG) == 0) {
+        kill(pid, SIGKILL);
+        waitpid(pid, nullptr, 0);
+      }
+    }
+  } guard{pid};
   // More windows than one pass holds: the loop is running.
   Received got = Read(*reader, [](const Received& g) { return g.windows.size() >= 10; });
   const bool looping = got.windows.size() >= 10;
@@ -234,6 +244,7 @@ TEST_F(LiveIngestTest, SigtermStopsALoopingSourceWithAnEndMarker) {
   const Received rest = Read(*reader, [](const Received&) { return false; });
   int status = 0;
   ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  guard.pid = 0;
   EXPECT_TRUE(looping) << ReadFile(log);
   EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << ReadFile(log);
   ASSERT_TRUE(rest.end.has_value() || got.end.has_value()) << ReadFile(log);

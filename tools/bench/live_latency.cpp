@@ -118,6 +118,62 @@ Result<std::vector<Sample>> Consume(data::FrameQueue& queue, data::LiveWindower&
   return samples;
 }
 
+// The table on stdout and, with --json, the same numbers in a file.
+Status Report(const Flags& flags, const std::vector<Sample>& samples, double seconds,
+              const data::FrameQueue::Stats& qs, const mapping::MapSummary& ms, int image_size,
+              double fps) {
+  const bool cuda = flags.Get("device") == "cuda";
+  const std::string window = flags.Get("window"), stride = flags.Get("stride");
+  const std::string capacity = flags.Get("queue");
+  std::vector<double> window_ms, predict_ms, map_ms, total_ms;
+  for (const Sample& s : samples) {
+    window_ms.push_back(s.window_ms);
+    predict_ms.push_back(s.predict_ms);
+    map_ms.push_back(s.map_ms);
+    total_ms.push_back(s.total_ms);
+  }
+  const std::string model_name =
+      flags.Has("checkpoint") ? flags.Get("checkpoint") : flags.Get("preset");
+  std::printf("live latency: %s, %s, %d px wide model input, %s-frame windows every %s frames, "
+              "%.1f fps source, queue %s\n",
+              model_name.c_str(), cuda ? CudaDeviceName().c_str() : "CPU", image_size,
+              window.c_str(), stride.c_str(), fps, capacity.c_str());
+  std::printf("\n| stage | median ms | p90 ms | max ms |\n|---|---|---|---|\n");
+  nlohmann::json j{{"model", model_name}, {"device", cuda ? CudaDeviceName() : "cpu"},
+                   {"image_size", image_size}, {"window", std::stoll(window)},
+                   {"stride", std::stoll(stride)}, {"fps", fps}, {"queue", std::stoll(capacity)}};
+  const std::vector<std::pair<std::string, std::vector<double>*>> rows = {
+      {"capture -> window complete", &window_ms},
+      {"window -> predicted", &predict_ms},
+      {"predicted -> map updated", &map_ms},
+      {"capture -> map updated", &total_ms}};
+  for (const auto& [name, v] : rows) {
+    const Stat s = StatOf(*v);
+    std::printf("| %s | %.1f | %.1f | %.1f |\n", name.c_str(), s.median, s.p90, s.max);
+    j["stages"][name] = {{"median_ms", s.median}, {"p90_ms", s.p90}, {"max_ms", s.max}};
+  }
+  std::printf("\n%zu windows, %lld frames captured, %lld dropped by the queue (%.1f %%), "
+              "%.1f s, %.2f windows/s; map: %lld points, %lld fragments\n",
+              samples.size(), static_cast<long long>(qs.pushed),
+              static_cast<long long>(qs.dropped),
+              qs.pushed > 0 ? 100.0 * static_cast<double>(qs.dropped) /
+                                  static_cast<double>(qs.pushed)
+                            : 0.0,
+              seconds, static_cast<double>(samples.size()) / seconds,
+              static_cast<long long>(ms.points), static_cast<long long>(ms.fragments));
+  j["windows"] = samples.size();
+  j["frames"] = qs.pushed;
+  j["dropped"] = qs.dropped;
+  j["seconds"] = seconds;
+  j["map_points"] = ms.points;
+  if (samples.empty()) {
+    return FailedPreconditionError("--video " + flags.Get("video") +
+                                   ": no window completed (fewer frames than --window)");
+  }
+  if (flags.Has("json")) RETURN_IF_ERROR(WriteFileAtomically(flags.Get("json"), j.dump(2) + "\n"));
+  return OkStatus();
+}
+
 Status Run(const Flags& flags) {
   RETURN_IF_ERROR(InitLogging("warn"));
   const bool cuda = flags.Get("device") == "cuda";
@@ -157,57 +213,9 @@ Status Run(const Flags& flags) {
   RETURN_IF_ERROR(capture.status());
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  const data::FrameQueue::Stats qs = queue.stats();
 
-  std::vector<double> window_ms, predict_ms, map_ms, total_ms;
-  for (const Sample& s : samples) {
-    window_ms.push_back(s.window_ms);
-    predict_ms.push_back(s.predict_ms);
-    map_ms.push_back(s.map_ms);
-    total_ms.push_back(s.total_ms);
-  }
-  const std::string model_name =
-      flags.Has("checkpoint") ? flags.Get("checkpoint") : flags.Get("preset");
-  std::printf("live latency: %s, %s, %d px wide model input, %lld-frame windows every %lld "
-              "frames, %.1f fps source, queue %lld\n",
-              model_name.c_str(), cuda ? CudaDeviceName().c_str() : "CPU", wo.prepare.image_size,
-              static_cast<long long>(window), static_cast<long long>(stride),
-              fps > 0 ? fps : source_fps, static_cast<long long>(capacity));
-  std::printf("\n| stage | median ms | p90 ms | max ms |\n|---|---|---|---|\n");
-  nlohmann::json j{{"model", model_name}, {"device", cuda ? CudaDeviceName() : "cpu"},
-                   {"image_size", wo.prepare.image_size}, {"window", window}, {"stride", stride},
-                   {"fps", fps > 0 ? fps : source_fps}, {"queue", capacity}};
-  const std::vector<std::pair<std::string, std::vector<double>*>> rows = {
-      {"capture -> window complete", &window_ms},
-      {"window -> predicted", &predict_ms},
-      {"predicted -> map updated", &map_ms},
-      {"capture -> map updated", &total_ms}};
-  for (const auto& [name, v] : rows) {
-    const Stat s = StatOf(*v);
-    std::printf("| %s | %.1f | %.1f | %.1f |\n", name.c_str(), s.median, s.p90, s.max);
-    j["stages"][name] = {{"median_ms", s.median}, {"p90_ms", s.p90}, {"max_ms", s.max}};
-  }
-  const mapping::MapSummary ms = map.Summary();
-  std::printf("\n%zu windows, %lld frames captured, %lld dropped by the queue (%.1f %%), "
-              "%.1f s, %.2f windows/s; map: %lld points, %lld fragments\n",
-              samples.size(), static_cast<long long>(qs.pushed),
-              static_cast<long long>(qs.dropped),
-              qs.pushed > 0 ? 100.0 * static_cast<double>(qs.dropped) /
-                                  static_cast<double>(qs.pushed)
-                            : 0.0,
-              seconds, static_cast<double>(samples.size()) / seconds,
-              static_cast<long long>(ms.points), static_cast<long long>(ms.fragments));
-  j["windows"] = samples.size();
-  j["frames"] = qs.pushed;
-  j["dropped"] = qs.dropped;
-  j["seconds"] = seconds;
-  j["map_points"] = ms.points;
-  if (samples.empty()) {
-    return FailedPreconditionError("--video " + flags.Get("video") +
-                                   ": no window completed (fewer frames than --window)");
-  }
-  if (flags.Has("json")) RETURN_IF_ERROR(WriteFileAtomically(flags.Get("json"), j.dump(2) + "\n"));
-  return OkStatus();
+  return Report(flags, samples, seconds, queue.stats(), map.Summary(), wo.prepare.image_size,
+                fps > 0 ? fps : source_fps);
 }
 
 }  // namespace
