@@ -69,15 +69,18 @@ cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCMAKE_PREFIX_PATH="$TORCH_PREFIX;$PREFIX" \
   -DCOLON3R_CUDA=ON -DCOLON3R_BUILD_TESTS=ON "$@"
 t2=$(date +%s)
-cmake --build "$BUILD_DIR" -j "$(nproc)"
+cmake --build "$BUILD_DIR" -j "$(nproc)" -- -k 0  # every error of the tree in one call
 if [ -n "${COLON3R_GPU_BENCH:-}" ] && [ -n "${OUT:-}" ]; then
   "$BUILD_DIR/bin/colon3r" bench-predict $COLON3R_GPU_BENCH --json "$OUT/bench-predict.json" | tee "$OUT/bench-predict.md" || true
 fi
 t3=$(date +%s)
-set +e
-ctest --test-dir "$BUILD_DIR" --output-on-failure -j "$(nproc)" --timeout 600
-rc=$?
-set -e
+rc=0
+if [ "${COLON3R_GPU_CTEST:-1}" != 0 ]; then  # COLON3R_GPU_CTEST=0: build only (probes follow)
+  set +e
+  ctest --test-dir "$BUILD_DIR" --output-on-failure -j "$(nproc)" --timeout 600
+  rc=$?
+  set -e
+fi
 t4=$(date +%s)
 report="gpu/build: unpack $((t1 - t0)) s, configure $((t2 - t1)) s, build $((t3 - t2)) s on $(nproc) cores, ctest $((t4 - t3)) s (rc=$rc)"
 echo "$report"
