@@ -128,7 +128,7 @@ Status RunTeacher(ServiceContext& c) {
       ASSIGN_OR_RETURN(const adaptation::TeacherPrediction p,
                        adaptation::PredictTeacher(*teacher, it->second.window, run.device, k,
                                                   it->second.window_index, version,
-                                                  current_for));
+                                                  current_for, run.forward));
       transport::PredictionMsg msg = ToPredictionMsg(c.run_id, p);
       RETURN_IF_ERROR(prediction_writer.Write(msg));
       c.log->debug("predicted update={} window={} version={} weights_update={}", k,

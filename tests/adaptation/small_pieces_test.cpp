@@ -1,5 +1,5 @@
 // The small pieces of stage 2: stateless sampling, mode and camera enums, the versioned teacher
-// state, the stable digest of fingerprints, and the update log line.
+// state, the stable digest of fingerprints, the update log line and run.precision.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
@@ -8,10 +8,12 @@
 
 #include "colon3r/adaptation/checkpointer.hpp"
 #include "colon3r/adaptation/mode.hpp"
+#include "colon3r/adaptation/run.hpp"
 #include "colon3r/adaptation/sampler.hpp"
 #include "colon3r/adaptation/teacher.hpp"
 #include "colon3r/adaptation/update_log.hpp"
 #include "colon3r/idl/colon3r_config.pb.h"
+#include "colon3r/tensor/torch_compat.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 
 namespace colon3r::adaptation {
@@ -114,6 +116,27 @@ TEST(UpdateLogLine, HoldsTheStatisticsAndTheDecisionWithNaNAsNull) {
   EXPECT_EQ(j["action"], "hold");
   EXPECT_FALSE(j.contains("staleness"));
   EXPECT_EQ(UpdateLogLine("colon3r", s, d, 2)["staleness"], 2);
+}
+
+TEST(TrainingForwardOptions, Float32ByDefaultBf16OnlyOnCudaOtherValuesNamed) {
+  config::Colon3rConfig config;
+  auto f32 = TrainingForwardOptions(config, at::kCPU);
+  ASSERT_TRUE(f32.ok());
+  EXPECT_FALSE(f32->autocast_dtype.has_value());
+  config.mutable_run()->set_precision("bf16");
+  const auto cpu = TrainingForwardOptions(config, at::kCPU);
+  ASSERT_FALSE(cpu.ok());
+  EXPECT_NE(cpu.status().message().find("run.precision = 'bf16': needs a CUDA device"),
+            std::string::npos);
+  if (CudaAvailable()) {
+    auto cuda = TrainingForwardOptions(config, at::Device(at::kCUDA));
+    ASSERT_TRUE(cuda.ok());
+    EXPECT_EQ(cuda->autocast_dtype, at::kBFloat16);
+  }
+  config.mutable_run()->set_precision("fp8");
+  const auto bad = TrainingForwardOptions(config, at::kCPU);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("expected f32 or bf16"), std::string::npos);
 }
 
 }  // namespace

@@ -43,6 +43,10 @@ const std::vector<FlagSpec> kFlags = {
     {"preset", "model preset without --checkpoint: tiny | small | vggt_1b", false, false, "tiny"},
     {"image-size", "model input width (0 = the model's own)", false, false, "0"},
     {"device", "cpu | cuda", false, false, "cpu"},
+    {"precision",
+     "inference precision: f32 | autocast | bf16 | bf16-heads (default: autocast on cuda, f32 "
+     "on cpu)",
+     false, false, ""},
     {"fps", "playback rate (0 = the file's own)", false, false, "0"},
     {"frames", "stop after this many frames (0 = the whole file)", false, false, "0"},
     {"window", "frames per window", false, false, "8"},
@@ -88,12 +92,10 @@ Result<std::shared_ptr<model::Vggt>> LoadModel(const Flags& flags, const at::Dev
 // Consumes the queue until it is drained: windows -> prediction -> map; one Sample per window.
 Result<std::vector<Sample>> Consume(data::FrameQueue& queue, data::LiveWindower& windower,
                                     model::Vggt& vggt, const at::Device& device,
-                                    mapping::GlobalMap& map) {
+                                    model::VggtForwardOptions fo, mapping::GlobalMap& map) {
   std::vector<Sample> samples;
   c10::NoGradGuard no_grad;
-  model::VggtForwardOptions fo;
   fo.points = false;
-  if (device.is_cuda()) fo.autocast_dtype = at::kBFloat16;
   while (!queue.drained()) {
     std::optional<data::LiveFrame> frame = queue.Pop(std::chrono::milliseconds(100));
     if (!frame) continue;
@@ -133,7 +135,8 @@ Status Report(const Flags& flags, const std::vector<Sample>& samples, double sec
     total_ms.push_back(s.total_ms);
   }
   const std::string model_name =
-      flags.Has("checkpoint") ? flags.Get("checkpoint") : flags.Get("preset");
+      (flags.Has("checkpoint") ? flags.Get("checkpoint") : flags.Get("preset")) + " (" +
+      (flags.Has("precision") ? flags.Get("precision") : (cuda ? "autocast" : "f32")) + ")";
   std::printf("live latency: %s, %s, %d px wide model input, %s-frame windows every %s frames, "
               "%.1f fps source, queue %s\n",
               model_name.c_str(), cuda ? CudaDeviceName().c_str() : "CPU", image_size,
@@ -180,6 +183,12 @@ Status Run(const Flags& flags) {
   if (cuda && !CudaAvailable()) return UnavailableError("--device cuda: no CUDA device here");
   const at::Device device = cuda ? at::Device(at::kCUDA) : at::Device(at::kCPU);
   ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> vggt, LoadModel(flags, device));
+  ASSIGN_OR_RETURN(const model::InferencePrecision precision,
+                   model::ParseInferencePrecision(
+                       flags.Has("precision") ? flags.Get("precision")
+                                              : (cuda ? std::string("autocast") : "f32")));
+  model::VggtForwardOptions forward;
+  RETURN_IF_ERROR(vggt->SetInferencePrecision(precision, &forward));
   ASSIGN_OR_RETURN(const long long image_size, flags.GetIntAtLeast("image-size", 0));
   ASSIGN_OR_RETURN(const long long window, flags.GetIntAtLeast("window", 2));
   ASSIGN_OR_RETURN(const long long stride, flags.GetIntAtLeast("stride", 1));
@@ -208,7 +217,7 @@ Status Run(const Flags& flags) {
   data::FrameQueue queue(static_cast<size_t>(capacity));
   const auto t0 = std::chrono::steady_clock::now();
   data::LiveCapture capture(std::move(source), &queue);
-  ASSIGN_OR_RETURN(const std::vector<Sample> samples, Consume(queue, windower, *vggt, device, map));
+  ASSIGN_OR_RETURN(const std::vector<Sample> samples, Consume(queue, windower, *vggt, device, forward, map));
   capture.Stop();
   RETURN_IF_ERROR(capture.status());
   const double seconds =

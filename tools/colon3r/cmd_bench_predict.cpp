@@ -1,14 +1,22 @@
 // `colon3r bench-predict --config vggt_1b --frames 1,8,32 --device cuda`: VGGT inference latency
-// (median and p90 over --iters timed runs after --warmup runs) and peak GPU memory per frame
-// count, with random weights (the numbers do not depend on the values), as a Markdown table and
-// optionally JSON. The official PyTorch README measures 518x518 frames with bf16 autocast.
+// (median and p90 over --iters timed runs after --warmup runs) and peak GPU memory per inference
+// precision and frame count, eager and (--graph) as a replayed CUDA graph, with random weights
+// (the times do not depend on the values), as a Markdown table and optionally JSON. Each reduced
+// precision is checked against the float32 forward of the same weights on the same input: depth
+// and confidence (mean relative error), world points (relative L2 error) and the pose encoding
+// (largest absolute difference). The official PyTorch README measures 518x518 frames with bf16
+// autocast (--precision autocast).
 #include <ATen/ATen.h>
+#include <ATen/CPUGeneratorImpl.h>
 #include <c10/core/GradMode.h>
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <functional>
+#include <map>
+#include <memory>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -17,11 +25,14 @@
 #include "colon3r/core/logging.hpp"
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/model/vggt_config.hpp"
+#include "colon3r/model/vggt_graph.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #include "commands.hpp"
 
 namespace colon3r::cli {
 namespace {
+
+using model::InferencePrecision;
 
 Result<std::vector<int64_t>> ParseFrames(const std::string& text) {
   std::vector<int64_t> out;
@@ -39,6 +50,22 @@ Result<std::vector<int64_t>> ParseFrames(const std::string& text) {
   return out;
 }
 
+// The precisions of `text`, in the order the one-way casts allow (f32, autocast, bf16,
+// bf16-heads), each once.
+Result<std::vector<InferencePrecision>> ParsePrecisions(const std::string& text) {
+  std::vector<InferencePrecision> out;
+  std::stringstream in(text);
+  std::string item;
+  while (std::getline(in, item, ',')) {
+    auto p = model::ParseInferencePrecision(item);
+    if (!p.ok()) return InvalidArgumentError("--precision '" + text + "': " + p.status().message());
+    if (std::find(out.begin(), out.end(), *p) == out.end()) out.push_back(*p);
+  }
+  if (out.empty()) return InvalidArgumentError("--precision: empty");
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
 double Percentile(std::vector<double> v, double q) {
   std::sort(v.begin(), v.end());
   const double pos = q * (v.size() - 1);
@@ -47,83 +74,178 @@ double Percentile(std::vector<double> v, double q) {
   return v[lo] + (pos - lo) * (v[hi] - v[lo]);
 }
 
+// The outputs the check compares, on the CPU in float64.
+struct Reference {
+  at::Tensor depth, depth_conf, points, pose_enc;
+};
+
+Reference ReferenceOf(const model::VggtOutput& out) {
+  auto cpu = [](const at::Tensor& t) { return t.detach().to(at::kCPU, at::kDouble); };
+  return {cpu(out.depth), cpu(out.depth_conf), cpu(out.world_points), cpu(out.pose_enc)};
+}
+
+struct Errors {
+  double depth = 0, depth_conf = 0, points = 0, pose = 0;
+};
+
+Errors Compare(const Reference& got, const Reference& ref) {
+  auto mean_rel = [](const at::Tensor& a, const at::Tensor& b) {
+    return ((a - b).abs() / b.abs().clamp_min(1e-12)).mean().item<double>();
+  };
+  Errors e;
+  e.depth = mean_rel(got.depth, ref.depth);
+  e.depth_conf = mean_rel(got.depth_conf, ref.depth_conf);
+  e.points = ((got.points - ref.points).norm() / ref.points.norm().clamp_min(1e-12)).item<double>();
+  e.pose = (got.pose_enc - ref.pose_enc).abs().max().item<double>();
+  return e;
+}
+
+struct Timing {
+  double median = 0, p90 = 0, alloc_gib = 0, reserved_gib = 0;
+};
+
+Result<Timing> TimeRuns(long long warmup, long long iters, const std::function<Status()>& run) {
+  CudaSynchronize();
+  CudaResetPeakMemory();
+  std::vector<double> ms;
+  for (long long i = 0; i < warmup + iters; ++i) {
+    CudaSynchronize();
+    const auto t0 = std::chrono::steady_clock::now();
+    RETURN_IF_ERROR(run());
+    CudaSynchronize();
+    const double elapsed =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    if (i >= warmup) ms.push_back(elapsed);
+  }
+  const double gib = 1024.0 * 1024.0 * 1024.0;
+  return Timing{Percentile(ms, 0.5), Percentile(ms, 0.9), CudaPeakAllocatedBytes() / gib,
+                CudaPeakReservedBytes() / gib};
+}
+
 Status RunBenchPredict(const Flags& flags) {
   auto log = GetLogger("bench");
   ASSIGN_OR_RETURN(const model::VggtConfig config,
                    model::VggtConfig::FromPreset(flags.Get("config")));
   ASSIGN_OR_RETURN(const std::vector<int64_t> frame_counts, ParseFrames(flags.Get("frames")));
+  ASSIGN_OR_RETURN(const std::vector<InferencePrecision> precisions,
+                   ParsePrecisions(flags.Get("precision")));
   ASSIGN_OR_RETURN(const long long size, flags.GetInt("size"));
   ASSIGN_OR_RETURN(const long long iters, flags.GetInt("iters"));
   ASSIGN_OR_RETURN(const long long warmup, flags.GetInt("warmup"));
+  const bool graphs = flags.GetSwitch("graph");
   if (size < config.patch_size || size % config.patch_size != 0) {
     return InvalidArgumentError("--size " + std::to_string(size) + ": must be a multiple of " +
                                 std::to_string(config.patch_size));
   }
   if (iters < 1 || warmup < 0) return InvalidArgumentError("--iters must be >= 1, --warmup >= 0");
   const std::string device_name = flags.Get("device");
-  const std::string dtype = flags.Get("dtype");
   if (device_name != "cpu" && device_name != "cuda") {
     return InvalidArgumentError("--device '" + device_name + "': expected cpu or cuda");
-  }
-  if (dtype != "bf16" && dtype != "f32") {
-    return InvalidArgumentError("--dtype '" + dtype + "': expected bf16 or f32");
   }
   const bool cuda = device_name == "cuda";
   if (cuda && !CudaAvailable()) {
     return UnavailableError("--device cuda: this build or machine has no CUDA device");
   }
-  if (dtype == "bf16" && !cuda) return InvalidArgumentError("--dtype bf16 needs --device cuda");
-  const AttentionBackend backend =
-      dtype == "bf16" ? AttentionBackend::kFlashOrEfficient
-                      : (cuda ? AttentionBackend::kEfficient : AttentionBackend::kMath);
-  RETURN_IF_ERROR(SetAttentionBackend(backend));
+  if (!cuda && (precisions.size() != 1 || precisions[0] != InferencePrecision::kFloat32 || graphs)) {
+    return InvalidArgumentError("--device cpu: only --precision f32, without --graph");
+  }
+  // Fused attention on CUDA (by default flash for bf16 where it applies, else memory-efficient;
+  // never the silent math fallback); the reference kernel on the CPU.
+  std::vector<AttentionBackend> backends;
+  {
+    std::stringstream in(cuda ? flags.Get("attention") : std::string("math"));
+    std::string item;
+    while (std::getline(in, item, ',')) {
+      ASSIGN_OR_RETURN(const AttentionBackend b, ParseAttentionBackend(item));
+      backends.push_back(b);
+    }
+    if (backends.empty()) return InvalidArgumentError("--attention: empty");
+  }
+  const AttentionBackend reference_backend =
+      cuda ? AttentionBackend::kEfficient : AttentionBackend::kMath;
+  RETURN_IF_ERROR(SetAttentionBackend(reference_backend));
 
   log->info("building {} with random weights", flags.Get("config"));
   ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> vggt, model::CreateVggt(config, 0));
   vggt->eval();
   const at::Device device = cuda ? at::Device(at::kCUDA) : at::Device(at::kCPU);
   vggt->to(device);
-  model::VggtForwardOptions options;
-  if (dtype == "bf16") options.autocast_dtype = at::kBFloat16;
   c10::NoGradGuard no_grad;
+
+  // One seeded input per frame count and its float32 outputs, before any cast.
+  std::map<int64_t, at::Tensor> inputs;
+  std::map<int64_t, Reference> references;
+  at::Generator generator = at::detail::createCPUGenerator(1234);
+  for (const int64_t frames : frame_counts) {
+    inputs[frames] = at::rand({1, frames, 3, size, size}, generator, at::kFloat).to(device);
+    ASSIGN_OR_RETURN(const model::VggtOutput out, vggt->Forward(inputs[frames], {}));
+    references[frames] = ReferenceOf(out);
+  }
 
   nlohmann::json rows = nlohmann::json::array();
   std::string table =
-      "| frames | size | dtype | attention | median ms | p90 ms | ms / frame | peak alloc GiB | "
-      "peak reserved GiB |\n|---|---|---|---|---|---|---|---|---|\n";
-  for (const int64_t frames : frame_counts) {
-    const at::Tensor images = at::rand({1, frames, 3, size, size}, at::kFloat).to(device);
-    CudaSynchronize();
-    CudaResetPeakMemory();
-    std::vector<double> ms;
-    for (long long i = 0; i < warmup + iters; ++i) {
-      CudaSynchronize();
-      const auto t0 = std::chrono::steady_clock::now();
-      auto out = vggt->Forward(images, options);
-      if (!out.ok()) return out.status();
-      CudaSynchronize();
-      const double elapsed =
-          std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-      if (i >= warmup) ms.push_back(elapsed);
-    }
-    const double gib = 1024.0 * 1024.0 * 1024.0;
-    const double median = Percentile(ms, 0.5), p90 = Percentile(ms, 0.9);
-    const double alloc = CudaPeakAllocatedBytes() / gib, reserved = CudaPeakReservedBytes() / gib;
-    char line[256];
-    std::snprintf(line, sizeof(line), "| %lld | %lldx%lld | %s | %s | %.1f | %.1f | %.1f | %.2f | %.2f |\n",
-                  static_cast<long long>(frames), size, size, dtype.c_str(),
-                  AttentionBackendName(backend), median, p90, median / frames, alloc, reserved);
+      "| frames | precision | attention | graph | median ms | p90 ms | ms / frame | peak alloc GiB "
+      "| peak reserved GiB | depth rel err | conf rel err | points rel err | pose max err |\n"
+      "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+  AttentionBackend backend = reference_backend;
+  auto add_row = [&](int64_t frames, InferencePrecision precision, bool graph, const Timing& t,
+                     const Errors& e) {
+    char line[512];
+    std::snprintf(line, sizeof(line),
+                  "| %lld | %s | %s | %s | %.1f | %.1f | %.1f | %.2f | %.2f | %.2e | %.2e | %.2e "
+                  "| %.2e |\n",
+                  static_cast<long long>(frames), model::InferencePrecisionName(precision),
+                  AttentionBackendName(backend), graph ? "yes" : "no", t.median, t.p90, t.median / frames, t.alloc_gib,
+                  t.reserved_gib, e.depth, e.depth_conf, e.points, e.pose);
     table += line;
-    log->info("frames={} median_ms={:.1f} p90_ms={:.1f} peak_alloc_gib={:.2f}", frames, median,
-              p90, alloc);
-    rows.push_back({{"frames", frames}, {"size", size}, {"dtype", dtype},
-                    {"attention", AttentionBackendName(backend)}, {"median_ms", median},
-                    {"p90_ms", p90}, {"peak_allocated_gib", alloc},
-                    {"peak_reserved_gib", reserved}, {"iters", iters}});
+    log->info("frames={} precision={} graph={} median_ms={:.1f} p90_ms={:.1f} "
+              "peak_alloc_gib={:.2f} depth_rel_err={:.2e} points_rel_err={:.2e}",
+              frames, model::InferencePrecisionName(precision), graph, t.median, t.p90,
+              t.alloc_gib, e.depth, e.points);
+    rows.push_back({{"frames", frames}, {"size", size},
+                    {"precision", model::InferencePrecisionName(precision)}, {"graph", graph},
+                    {"attention", AttentionBackendName(backend)}, {"median_ms", t.median},
+                    {"p90_ms", t.p90}, {"peak_allocated_gib", t.alloc_gib},
+                    {"peak_reserved_gib", t.reserved_gib}, {"iters", iters},
+                    {"depth_rel_err", e.depth}, {"depth_conf_rel_err", e.depth_conf},
+                    {"points_rel_err", e.points}, {"pose_max_abs_err", e.pose}});
+  };
+
+  for (const InferencePrecision precision : precisions) {
+    model::VggtForwardOptions options;
+    RETURN_IF_ERROR(vggt->SetInferencePrecision(precision, &options));
+    for (const AttentionBackend b : backends) {
+      // cuDNN and flash attention have no float32 kernels.
+      if (precision == InferencePrecision::kFloat32 &&
+          (b == AttentionBackend::kCudnn || b == AttentionBackend::kFlash)) {
+        continue;
+      }
+      backend = b;
+      RETURN_IF_ERROR(SetAttentionBackend(backend));
+      for (const int64_t frames : frame_counts) {
+        const at::Tensor& images = inputs[frames];
+        ASSIGN_OR_RETURN(const model::VggtOutput eager, vggt->Forward(images, options));
+        const Errors eager_err = Compare(ReferenceOf(eager), references[frames]);
+        ASSIGN_OR_RETURN(const Timing t, TimeRuns(warmup, iters, [&]() -> Status {
+                           return vggt->Forward(images, options).status();
+                         }));
+        add_row(frames, precision, false, t, eager_err);
+        if (!graphs || precision == InferencePrecision::kAutocastBf16) continue;
+        CudaResetPeakMemory();
+        ASSIGN_OR_RETURN(std::unique_ptr<model::VggtGraph> graph,
+                         model::VggtGraph::Capture(vggt, images.sizes().vec(), options));
+        ASSIGN_OR_RETURN(const model::VggtOutput replayed, graph->Run(images));
+        const Errors graph_err = Compare(ReferenceOf(replayed), references[frames]);
+        ASSIGN_OR_RETURN(const Timing g, TimeRuns(warmup, iters, [&]() -> Status {
+                           return graph->Run(images).status();
+                         }));
+        add_row(frames, precision, true, g, graph_err);
+      }
+    }
   }
-  std::printf("VGGT %s on %s (%s), LibTorch %s\n\n%s", flags.Get("config").c_str(),
+  std::printf("VGGT %s on %s (%s), LibTorch %s, %lldx%lld\n\n%s", flags.Get("config").c_str(),
               cuda ? CudaDeviceName().c_str() : "CPU", device_name.c_str(),
-              TorchVersionString().c_str(), table.c_str());
+              TorchVersionString().c_str(), size, size, table.c_str());
   if (flags.Has("json")) {
     const nlohmann::json doc = {{"config", flags.Get("config")},
                                 {"device", cuda ? CudaDeviceName() : "cpu"},
@@ -138,14 +260,22 @@ Status RunBenchPredict(const Flags& flags) {
 
 Command BenchPredictCommand() {
   return {"bench-predict",
-          "VGGT inference benchmark (random weights): median latency and peak GPU memory per "
-          "frame count",
-          "colon3r bench-predict --config vggt_1b --frames 1,8,32 --device cuda [--dtype bf16|f32] "
-          "[--size 518] [--iters 10] [--warmup 3] [--json FILE]",
+          "VGGT inference benchmark (random weights): latency, peak GPU memory and error against "
+          "float32 per precision and frame count",
+          "colon3r bench-predict --config vggt_1b --frames 1,8,32 --device cuda "
+          "[--precision autocast,bf16,bf16-heads] [--attention flash_or_efficient,cudnn] [--graph] [--size 518] [--iters 10] "
+          "[--warmup 3] [--json FILE]",
           {{"config", "model preset: vggt_1b, small or tiny", false, false, "vggt_1b"},
            {"frames", "comma-separated frame counts", false, false, "1,8,32"},
            {"device", "cuda or cpu", false, false, "cuda"},
-           {"dtype", "bf16 (aggregator under autocast, heads f32) or f32", false, false, "bf16"},
+           {"precision",
+            "comma-separated: f32, autocast (official: bf16 autocast, heads f32), bf16 (bf16 "
+            "aggregator weights), bf16-heads (DPT heads bf16 too)",
+            false, false, "autocast,bf16,bf16-heads"},
+           {"attention", "comma-separated SDPA backends (CUDA): flash_or_efficient, cudnn, ...",
+            false, false, "flash_or_efficient"},
+           {"graph", "also time each non-autocast precision as a replayed CUDA graph", true, false,
+            ""},
            {"size", "square frame size in pixels (multiple of 14)", false, false, "518"},
            {"iters", "timed runs per frame count", false, false, "10"},
            {"warmup", "untimed runs first", false, false, "3"},

@@ -19,6 +19,7 @@ const std::vector<Command>& Commands() {
 #ifdef COLON3R_HAVE_PIPELINE
       TrainSourceCommand(),
       AdaptCommand(),
+      BenchUpdateCommand(),
       CompareCommand(),
 #endif
 #ifdef COLON3R_HAVE_REPORT

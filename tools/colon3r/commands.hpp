@@ -27,6 +27,7 @@ Command MetricsCommand();
 Command ExampleWindowCommand();
 Command PredictCommand();
 Command BenchPredictCommand();
+Command BenchUpdateCommand();
 Command VggtLossCommand();
 Command SimulateCommand();
 Command InspectCommand();

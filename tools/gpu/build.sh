@@ -69,7 +69,10 @@ cmake -S . -B "$BUILD_DIR" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCMAKE_PREFIX_PATH="$TORCH_PREFIX;$PREFIX" \
   -DCOLON3R_CUDA=ON -DCOLON3R_BUILD_TESTS=ON "$@"
 t2=$(date +%s)
-cmake --build "$BUILD_DIR" -j "$(nproc)" -- -k 0  # every error of the tree in one call
+# COLON3R_GPU_TARGETS="colon3r model_test": only those targets (and what they need).
+targets=()
+for t in ${COLON3R_GPU_TARGETS:-}; do targets+=(--target "$t"); done
+cmake --build "$BUILD_DIR" -j "$(nproc)" "${targets[@]}" -- -k 0  # every compile error at once
 if [ -n "${COLON3R_GPU_BENCH:-}" ] && [ -n "${OUT:-}" ]; then
   "$BUILD_DIR/bin/colon3r" bench-predict $COLON3R_GPU_BENCH --json "$OUT/bench-predict.json" | tee "$OUT/bench-predict.md" || true
 fi

@@ -10,8 +10,11 @@ D=${OUT:-/tmp}/live
 mkdir -p "$D"
 "$BIN/colon3r" simulate --domain invivo --format video --frames ${COLON3R_LIVE_FRAMES:-48} --seed 101 \
   --size 518x392 --out "$D/seq101" >/dev/null
-for window in 8 16; do
+# "precision:window" runs: the official autocast path at 8 and 16 frames, the bf16 path at 8.
+for run in ${COLON3R_LIVE_RUNS:-autocast:8 autocast:16 bf16-heads:8}; do
+  precision=${run%%:*}; window=${run##*:}
   "$BIN/live_latency" --video "$D/seq101/video.avi" --preset vggt_1b --device cuda \
-    --image-size 518 --window $window --stride $((window / 2)) --json "$D/live-1b-w$window.json"
+    --image-size 518 --window "$window" --stride $((window / 2)) --precision "$precision" \
+    --json "$D/live-1b-$precision-w$window.json"
 done
 nvidia-smi --query-gpu=name,memory.used --format=csv,noheader || true

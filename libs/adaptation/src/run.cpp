@@ -139,6 +139,7 @@ Result<AdaptationRun> AdaptationRun::FromConfig(const config::Colon3rConfig& con
   ASSIGN_OR_RETURN(r.device, ParseDevice(device_text, options.device.empty()
                                                           ? "run.device"
                                                           : "device"));
+  ASSIGN_OR_RETURN(r.forward, TrainingForwardOptions(config, r.device));
   if (config.run().threads() > 0) at::set_num_threads(config.run().threads());
   r.run_dir = config.run().dir();
   r.checkpoints = r.run_dir / "checkpoints";
@@ -228,9 +229,10 @@ Result<std::shared_ptr<model::Vggt>> LoadReference(const AdaptationRun& run) {
   return reference;
 }
 
-Result<Prediction> Predict(model::Vggt& m, const data::WindowTensors& w, const at::Device& device) {
+Result<Prediction> Predict(model::Vggt& m, const data::WindowTensors& w, const at::Device& device,
+                           const model::VggtForwardOptions& forward) {
   Prediction p;
-  ASSIGN_OR_RETURN(p.out, m.Forward(w.images.to(device).unsqueeze(0)));
+  ASSIGN_OR_RETURN(p.out, m.Forward(w.images.to(device).unsqueeze(0), forward));
   p.depth = p.out.depth.squeeze(0).squeeze(-1);
   return p;
 }
@@ -251,8 +253,9 @@ training::VggtBatch BatchOf(const data::WindowTensors& w, const at::Device& devi
 }  // namespace
 
 Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& m, const data::WindowTensors& w,
-                                                     const at::Device& device, bool normalize) {
-  ASSIGN_OR_RETURN(Prediction p, Predict(m, w, device));
+                                                     const at::Device& device, bool normalize,
+                                                     const model::VggtForwardOptions& forward) {
+  ASSIGN_OR_RETURN(Prediction p, Predict(m, w, device, forward));
   training::VggtPredictions pred;
   pred.pose_enc_list = p.out.pose_enc_list;
   pred.depth = p.out.depth;
@@ -265,6 +268,22 @@ Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& m, const data:
     batch = n.batch;
   }
   return training::ComputeVggtLosses(pred, batch);
+}
+
+Result<model::VggtForwardOptions> TrainingForwardOptions(const config::Colon3rConfig& config,
+                                                         const at::Device& device) {
+  model::VggtForwardOptions forward;
+  const std::string& precision = config.run().precision();
+  if (precision == "f32") return forward;
+  if (precision != "bf16") {
+    return InvalidArgumentError("run.precision = '" + precision + "': expected f32 or bf16");
+  }
+  if (!device.is_cuda()) {
+    return InvalidArgumentError("run.precision = 'bf16': needs a CUDA device (run.device is " +
+                                device.str() + ")");
+  }
+  forward.autocast_dtype = at::kBFloat16;
+  return forward;
 }
 
 double Item(const at::Tensor& t) { return t.defined() ? t.item<double>() : 0.0; }

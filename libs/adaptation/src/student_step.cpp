@@ -17,8 +17,11 @@
 namespace colon3r::adaptation {
 
 ReferenceCache::ReferenceCache(std::shared_ptr<model::Vggt> reference, at::Device device,
-                               int64_t capacity)
-    : reference_(std::move(reference)), device_(device), capacity_(std::max<int64_t>(1, capacity)) {}
+                               int64_t capacity, model::VggtForwardOptions forward)
+    : reference_(std::move(reference)),
+      device_(device),
+      forward_(std::move(forward)),
+      capacity_(std::max<int64_t>(1, capacity)) {}
 
 Result<at::Tensor> ReferenceCache::Depth(int64_t index, const data::WindowTensors& window) {
   auto it = depth_.find(index);
@@ -30,7 +33,7 @@ Result<at::Tensor> ReferenceCache::Depth(int64_t index, const data::WindowTensor
   at::Tensor depth;
   {
     c10::NoGradGuard no_grad;
-    ASSIGN_OR_RETURN(Prediction rp, Predict(*reference_, window, device_));
+    ASSIGN_OR_RETURN(Prediction rp, Predict(*reference_, window, device_, forward_));
     depth = rp.depth;
   }
   if (static_cast<int64_t>(order_.size()) >= capacity_) {
@@ -79,7 +82,8 @@ Result<std::unique_ptr<StudentTrainer>> StudentTrainer::Create(const AdaptationR
   if (run.traits.target) {
     ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> reference, LoadReference(run));
     t->reference_ = std::make_unique<ReferenceCache>(
-        std::move(reference), run.device, run.config.adaptation().reference_cache_windows());
+        std::move(reference), run.device, run.config.adaptation().reference_cache_windows(),
+        run.forward);
   }
   return t;
 }
@@ -101,7 +105,7 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   // Source terms: (1/M_s) sum_v L_src^(v) -> {LoRA, cam, depth, point}.
   for (int64_t v = 0; v < ms; ++v) {
     ASSIGN_OR_RETURN(auto losses, SourceLoss(*student_, *in.source[v], run_.device,
-                                             run_.config.source().normalize_scale()));
+                                             run_.config.source().normalize_scale(), run_.forward));
     const at::Tensor objective = losses.at("objective") / static_cast<double>(ms);
     s.l_src += Item(objective);
     RETURN_IF_ERROR(model::AccumulateGradients(objective, source_branch_));
@@ -128,7 +132,7 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   s.weights_update_used = map.weights_update;
   const data::WindowTensors& tw = *in.target;
   ASSIGN_OR_RETURN(const at::Tensor ref_depth, reference_->Depth(in.target_index, tw));
-  ASSIGN_OR_RETURN(Prediction sp, Predict(*student_, tw, run_.device));
+  ASSIGN_OR_RETURN(Prediction sp, Predict(*student_, tw, run_.device, run_.forward));
 
   reliability::TeacherReliability tr;
   reliability::Reliability rel;
@@ -169,7 +173,7 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   s.delta_scale = std::numeric_limits<double>::quiet_NaN();
   if (k > run_.gate.hold_updates) {
     c10::NoGradGuard no_grad;
-    ASSIGN_OR_RETURN(Prediction post, Predict(*student_, tw, run_.device));
+    ASSIGN_OR_RETURN(Prediction post, Predict(*student_, tw, run_.device, run_.forward));
     ASSIGN_OR_RETURN(s.delta_scale, training::ScaleDrift(post.depth, ref_depth, {}));
   }
   s.l_cv = Item(cv.loss);

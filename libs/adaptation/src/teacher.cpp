@@ -11,9 +11,10 @@ namespace colon3r::adaptation {
 Result<TeacherPrediction> PredictTeacher(model::Vggt& teacher, const data::WindowTensors& window,
                                          const at::Device& device, int64_t update,
                                          int64_t window_index, int64_t teacher_version,
-                                         int64_t weights_update) {
+                                         int64_t weights_update,
+                                         const model::VggtForwardOptions& forward) {
   c10::NoGradGuard no_grad;
-  ASSIGN_OR_RETURN(Prediction tp, Predict(teacher, window, device));
+  ASSIGN_OR_RETURN(Prediction tp, Predict(teacher, window, device, forward));
   TeacherPrediction p;
   p.update = update;
   p.window_index = window_index;

@@ -181,6 +181,8 @@ std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
   require(a.gate().tau_sup() >= 0 && a.gate().tau_sup() <= 1, "adaptation.gate.tau_sup",
           "must be in [0, 1] (a mean reliability weight)");
   require(a.gate().tau_scale() >= 0, "adaptation.gate.tau_scale", "must be >= 0");
+  require(c.run().precision() == "f32" || c.run().precision() == "bf16", "run.precision",
+          "must be f32 or bf16 (bf16: CUDA autocast of the aggregator)");
   const auto& r = c.reliability();
   require(r.beta() >= 0 && r.beta() <= 1, "reliability.beta", "must be in [0, 1]");
   require(r.rho_min() > 0, "reliability.rho_min", "must be > 0");

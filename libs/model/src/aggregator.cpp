@@ -1,5 +1,7 @@
 #include "colon3r/model/aggregator.hpp"
 
+#include <algorithm>
+
 #include "colon3r/core/check.hpp"
 
 namespace colon3r::model {
@@ -121,11 +123,17 @@ AggregatorOutput Aggregator::Forward(const at::Tensor& images,
   const int64_t h = height / config_.patch_size;
   const int64_t w = width / config_.patch_size;
   const auto dtype = images.scalar_type();
+  // The ImageNet statistics as float32 values cast to the images' dtype, filled on the device
+  // (no host -> device copy: the forward stays CUDA-graph capturable).
   const auto f32 = at::TensorOptions().dtype(at::kFloat).device(images.device());
-  const at::Tensor mean =
-      at::tensor(at::ArrayRef<float>(kResnetMean, 3), f32).to(dtype).view({1, 1, 3, 1, 1});
-  const at::Tensor stdev =
-      at::tensor(at::ArrayRef<float>(kResnetStd, 3), f32).to(dtype).view({1, 1, 3, 1, 1});
+  at::Tensor mean = at::empty({3}, f32);
+  at::Tensor stdev = at::empty({3}, f32);
+  for (int64_t i = 0; i < 3; ++i) {
+    mean[i].fill_(kResnetMean[i]);
+    stdev[i].fill_(kResnetStd[i]);
+  }
+  mean = mean.to(dtype).view({1, 1, 3, 1, 1});
+  stdev = stdev.to(dtype).view({1, 1, 3, 1, 1});
   const at::Tensor normalized = (images - mean) / stdev;
 
   const at::Tensor patch_tokens =
@@ -141,11 +149,11 @@ AggregatorOutput Aggregator::Forward(const at::Tensor& images,
   const auto i64 = at::TensorOptions().dtype(at::kLong).device(images.device());
   const at::Tensor grid = at::cartesian_prod({at::arange(h, i64), at::arange(w, i64)}) + 1;
   const at::Tensor frame_pos = at::cat({at::zeros({special, 2}, i64), grid}, 0);  // [P,2]
-  const Rope2D frame_rope(frame_pos.unsqueeze(0).expand({batch * frames, p, 2}), config_.head_dim(),
-                          dtype);
-  const Rope2D global_rope(
-      frame_pos.repeat({frames, 1}).unsqueeze(0).expand({batch, frames * p, 2}), config_.head_dim(),
-      dtype);
+  // Every frame (and every batch element) shares one position table: batch 1, broadcast.
+  const int64_t table_length = std::max(h, w) + 1;
+  const Rope2D frame_rope(frame_pos.unsqueeze(0), config_.head_dim(), dtype, 100.0, table_length);
+  const Rope2D global_rope(frame_pos.repeat({frames, 1}).unsqueeze(0), config_.head_dim(), dtype,
+                           100.0, table_length);
 
   std::vector<bool> keep(config_.depth, keep_layers.empty());
   for (int64_t layer : keep_layers) {

@@ -47,7 +47,8 @@ at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t 
   at::Tensor emb =
       at::cat({SinCosEmbedding(channels / 2, uu), SinCosEmbedding(channels / 2, vv)}, -1)
           .view({h, w, channels});
-  emb = emb * 0.1;  // float32, as in the reference
+  emb = emb * 0.1;  // float32, as in the reference; in x's dtype when the head runs in bf16
+  if (emb.scalar_type() != x.scalar_type()) emb = emb.to(x.scalar_type());
   return x + emb.permute({2, 0, 1}).unsqueeze(0).expand({x.size(0), -1, -1, -1});
 }
 
@@ -194,6 +195,8 @@ DptOutput DptHead::ForwardFrames(const std::vector<at::Tensor>& layers, int64_t 
   out = ResizeBilinear(out, patch_h * patch_size_, patch_w * patch_size_);
   out = AddUvPositionalEmbedding(out, width, height);
   out = output_conv2_2_->Forward(at::relu(output_conv2_0_->Forward(out)));
+  // A bf16 / fp16 head: the activations (exp, expm1) and the outputs in float32.
+  if (out.scalar_type() == at::kBFloat16 || out.scalar_type() == at::kHalf) out = out.to(at::kFloat);
 
   const at::Tensor fmap = out.permute({0, 2, 3, 1});  // [N,H,W,C]
   const at::Tensor raw = fmap.slice(-1, 0, output_dim_ - 1);

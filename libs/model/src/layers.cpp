@@ -162,14 +162,16 @@ at::Tensor Mlp::Forward(const at::Tensor& x) const {
   return fc2_->Forward(at::gelu(fc1_->Forward(x)));
 }
 
-Rope2D::Rope2D(at::Tensor positions, int64_t head_dim, at::ScalarType dtype, double base)
+Rope2D::Rope2D(at::Tensor positions, int64_t head_dim, at::ScalarType dtype, double base,
+               int64_t table_length)
     : positions_(std::move(positions)) {
   COLON3R_CHECK(positions_.dim() == 3 && positions_.size(-1) == 2)
       << "RoPE positions must be [B,N,2], got " << positions_.sizes();
   COLON3R_CHECK(head_dim % 4 == 0) << "RoPE head dim " << head_dim << " is not a multiple of 4";
   // Mirrors vggt/layers/rope.py operation by operation (float32 angles, then cast).
   const int64_t dim = head_dim / 2;
-  const int64_t length = positions_.max().item<int64_t>() + 1;
+  const int64_t length =
+      table_length > 0 ? table_length : positions_.max().item<int64_t>() + 1;
   const auto f32 = at::TensorOptions().dtype(at::kFloat).device(positions_.device());
   const at::Tensor exponents =
       at::arange(0, dim, 2, f32.dtype(at::kLong)).to(at::kFloat) / static_cast<double>(dim);
@@ -177,21 +179,24 @@ Rope2D::Rope2D(at::Tensor positions, int64_t head_dim, at::ScalarType dtype, dou
   const at::Tensor steps = at::arange(length, f32);
   at::Tensor angles = at::mul(steps.unsqueeze(1), inv_freq.unsqueeze(0)).to(dtype);
   angles = at::cat({angles, angles}, -1);
-  cos_ = angles.cos();
-  sin_ = angles.sin();
+  const at::Tensor cos = angles.cos();
+  const at::Tensor sin = angles.sin();
+  const at::Tensor y = positions_.select(-1, 0);
+  const at::Tensor x = positions_.select(-1, 1);
+  cos_y_ = at::embedding(cos, y).unsqueeze(1);
+  sin_y_ = at::embedding(sin, y).unsqueeze(1);
+  cos_x_ = at::embedding(cos, x).unsqueeze(1);
+  sin_x_ = at::embedding(sin, x).unsqueeze(1);
 }
 
 at::Tensor Rope2D::Apply(const at::Tensor& t) const {
   const auto halves = t.chunk(2, -1);
-  auto rotate_1d = [&](const at::Tensor& x, const at::Tensor& pos) {
-    const at::Tensor cos = at::embedding(cos_, pos).unsqueeze(1);
-    const at::Tensor sin = at::embedding(sin_, pos).unsqueeze(1);
+  auto rotate_1d = [](const at::Tensor& x, const at::Tensor& cos, const at::Tensor& sin) {
     const int64_t half = x.size(-1) / 2;
     const at::Tensor rotated = at::cat({-x.slice(-1, half, x.size(-1)), x.slice(-1, 0, half)}, -1);
     return x * cos + rotated * sin;
   };
-  return at::cat({rotate_1d(halves[0], positions_.select(-1, 0)),
-                  rotate_1d(halves[1], positions_.select(-1, 1))},
+  return at::cat({rotate_1d(halves[0], cos_y_, sin_y_), rotate_1d(halves[1], cos_x_, sin_x_)},
                  -1);
 }
 

@@ -1,15 +1,15 @@
 #include "colon3r/model/vggt.hpp"
 
-#include <optional>
-
-#include "colon3r/tensor/torch_compat.hpp"
-
 #include <c10/util/Exception.h>
 
+#include <optional>
 #include <sstream>
+#include <utility>
+#include <vector>
 
 #include "colon3r/core/check.hpp"
 #include "colon3r/geometry/pose_encoding.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 namespace colon3r::model {
 namespace {
@@ -50,7 +50,71 @@ Status CheckImages(const at::Tensor& images, int64_t patch_size) {
   return OkStatus();
 }
 
+at::ScalarType ParameterDtype(const torch::nn::Module& module) {
+  return module.parameters()[0].scalar_type();
+}
+
+std::vector<at::Tensor> LayersIn(const std::vector<at::Tensor>& layers, at::ScalarType dtype) {
+  std::vector<at::Tensor> out = layers;
+  for (at::Tensor& layer : out) {
+    if (layer.defined() && layer.scalar_type() != dtype) layer = layer.to(dtype);
+  }
+  return out;
+}
+
 }  // namespace
+
+const char* InferencePrecisionName(InferencePrecision precision) {
+  switch (precision) {
+    case InferencePrecision::kFloat32: return "f32";
+    case InferencePrecision::kAutocastBf16: return "autocast";
+    case InferencePrecision::kBf16: return "bf16";
+    case InferencePrecision::kBf16Heads: return "bf16-heads";
+  }
+  return "?";
+}
+
+Result<InferencePrecision> ParseInferencePrecision(const std::string& name) {
+  for (InferencePrecision p : {InferencePrecision::kFloat32, InferencePrecision::kAutocastBf16,
+                               InferencePrecision::kBf16, InferencePrecision::kBf16Heads}) {
+    if (name == InferencePrecisionName(p)) return p;
+  }
+  return InvalidArgumentError("inference precision '" + name +
+                              "': expected f32, autocast, bf16 or bf16-heads");
+}
+
+Status Vggt::SetInferencePrecision(InferencePrecision precision, VggtForwardOptions* options) {
+  const bool cuda = aggregator_->patch_embed().parameters()[0].is_cuda();
+  if (precision != InferencePrecision::kFloat32 && !cuda) {
+    return FailedPreconditionError(std::string("inference precision ") +
+                                   InferencePrecisionName(precision) +
+                                   ": bf16 inference needs the model on CUDA");
+  }
+  const bool bf16_aggregator =
+      precision == InferencePrecision::kBf16 || precision == InferencePrecision::kBf16Heads;
+  const bool bf16_heads = precision == InferencePrecision::kBf16Heads;
+  const std::vector<std::pair<torch::nn::Module*, bool>> modules = {
+      {aggregator_.get(), bf16_aggregator}, {camera_head_.get(), false},
+      {depth_head_.get(), bf16_heads}, {point_head_.get(), bf16_heads}};
+  // Check every module first, so that a refused change leaves the model as it was.
+  for (const auto& [module, bf16] : modules) {
+    for (const at::Tensor& p : module->parameters()) {
+      const at::ScalarType want = bf16 ? at::kBFloat16 : at::kFloat;
+      if (p.scalar_type() != want && p.scalar_type() != at::kFloat) {
+        return FailedPreconditionError(
+            std::string("inference precision ") + InferencePrecisionName(precision) + ": " +
+            module->name() + " is " + c10::toString(p.scalar_type()) +
+            " already (casts are one-way, from float32)");
+      }
+    }
+  }
+  for (const auto& [module, bf16] : modules) {
+    if (bf16) module->to(at::kBFloat16);
+  }
+  options->autocast_dtype.reset();
+  if (precision == InferencePrecision::kAutocastBf16) options->autocast_dtype = at::kBFloat16;
+  return OkStatus();
+}
 
 Vggt::Vggt(const VggtConfig& config, const at::TensorOptions& options)
     : torch::nn::Module("VGGT"), config_(config) {
@@ -102,17 +166,19 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
       if (autocast) region.emplace(at::kCUDA, true, *options.autocast_dtype);
       aggregated = aggregator_->Forward(images, keep);
     }
-    // ... and the heads with autocast disabled, in the dtype of their weights.
+    // ... and the heads with autocast disabled, each in the dtype of its weights.
     std::optional<AutocastRegion> heads_region;
-    if (autocast) {
-      heads_region.emplace(at::kCUDA, false, *options.autocast_dtype);
-      for (at::Tensor& layer : aggregated.layers) {
-        if (layer.defined()) layer = layer.to(reference.scalar_type());
-      }
-    }
+    if (autocast) heads_region.emplace(at::kCUDA, false, *options.autocast_dtype);
 
     VggtOutput out;
-    out.aggregated_tokens_last = aggregated.layers.back();
+    const at::ScalarType camera_dtype = ParameterDtype(*camera_head_);
+    out.aggregated_tokens_last = aggregated.layers.back().to(camera_dtype);
+    // One conversion of the kept layers when both DPT heads share a dtype (the bf16 originals
+    // are released), else one per head below.
+    const at::ScalarType depth_dtype = ParameterDtype(*depth_head_);
+    if (ParameterDtype(*point_head_) == depth_dtype) {
+      aggregated.layers = LayersIn(aggregated.layers, depth_dtype);
+    }
     if (options.camera) {
       out.pose_enc_list =
           camera_head_->Forward(out.aggregated_tokens_last, options.camera_iterations);
@@ -124,13 +190,15 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
     }
     if (options.depth) {
       DptOutput depth =
-          depth_head_->Forward(aggregated.layers, height, width, aggregated.patch_start_idx);
+          depth_head_->Forward(LayersIn(aggregated.layers, depth_dtype), height,
+                               width, aggregated.patch_start_idx);
       out.depth = std::move(depth.values);
       out.depth_conf = std::move(depth.confidence);
     }
     if (options.points) {
       DptOutput points =
-          point_head_->Forward(aggregated.layers, height, width, aggregated.patch_start_idx);
+          point_head_->Forward(LayersIn(aggregated.layers, ParameterDtype(*point_head_)), height,
+                               width, aggregated.patch_start_idx);
       out.world_points = std::move(points.values);
       out.world_points_conf = std::move(points.confidence);
     }

@@ -155,6 +155,8 @@ Result<TrainResult> TrainSource(const config::Colon3rConfig& config, const Train
             source.size(), AllParameters(*student).size(), trainable.size(), from_scratch, total,
             opt.peak_lr(), setup.image_size, config.run().device());
 
+  ASSIGN_OR_RETURN(const model::VggtForwardOptions forward,
+                   adaptation::TrainingForwardOptions(config, setup.device));
   adaptation::Progress progress("train-source", first, total);
   const int64_t every = std::max(1, config.run().checkpoint_every());
   for (int64_t k = first + 1; k <= total; ++k) {
@@ -164,7 +166,8 @@ Result<TrainResult> TrainSource(const config::Colon3rConfig& config, const Train
     adam.ZeroGrad();
     ASSIGN_OR_RETURN(auto losses, adaptation::SourceLoss(*student, source.window(index),
                                                          setup.device,
-                                                         config.source().normalize_scale()));
+                                                         config.source().normalize_scale(),
+                                                         forward));
     const at::Tensor objective = losses.at("objective");
     RETURN_IF_ERROR(model::AccumulateGradients(objective, trainable_list));
     adam.Step(lr);
@@ -263,7 +266,7 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
       ASSIGN_OR_RETURN(const adaptation::TeacherPrediction prediction,
                        adaptation::PredictTeacher(*teacher_model, *in.target, run.device, k,
                                                   in.target_index, teacher.version(),
-                                                  teacher.weights_update()));
+                                                  teacher.weights_update(), run.forward));
       ASSIGN_OR_RETURN(map, adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
                                                      run.reliability, run.device));
       in.reliability = &map;

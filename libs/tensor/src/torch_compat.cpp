@@ -5,8 +5,11 @@
 #include <ATen/autocast_mode.h>
 
 #ifdef COLON3R_WITH_CUDA
+#include <ATen/cuda/CUDAGraph.h>
 #include <c10/cuda/CUDACachingAllocator.h>
 #include <c10/cuda/CUDAFunctions.h>
+#include <c10/cuda/CUDAGuard.h>
+#include <c10/cuda/CUDAStream.h>
 #include <cuda_runtime_api.h>
 #endif
 
@@ -46,8 +49,20 @@ const char* AttentionBackendName(AttentionBackend backend) {
     case AttentionBackend::kEfficient: return "efficient";
     case AttentionBackend::kMath: return "math";
     case AttentionBackend::kFlashOrEfficient: return "flash_or_efficient";
+    case AttentionBackend::kCudnn: return "cudnn";
   }
   return "?";
+}
+
+Result<AttentionBackend> ParseAttentionBackend(const std::string& name) {
+  for (AttentionBackend b :
+       {AttentionBackend::kAll, AttentionBackend::kFlash, AttentionBackend::kEfficient,
+        AttentionBackend::kMath, AttentionBackend::kFlashOrEfficient, AttentionBackend::kCudnn}) {
+    if (name == AttentionBackendName(b)) return b;
+  }
+  return InvalidArgumentError("attention backend '" + name +
+                              "': expected all, flash, efficient, math, flash_or_efficient or "
+                              "cudnn");
 }
 
 Status SetAttentionBackend(AttentionBackend backend) {
@@ -62,7 +77,13 @@ Status SetAttentionBackend(AttentionBackend backend) {
   at::globalContext().setSDPUseMemEfficient(efficient);
   at::globalContext().setSDPUseMath(math);
 #if COLON3R_TORCH_AT_LEAST(2, 3)
-  at::globalContext().setSDPUseCuDNN(backend == AttentionBackend::kAll);
+  at::globalContext().setSDPUseCuDNN(backend == AttentionBackend::kAll ||
+                                     backend == AttentionBackend::kCudnn);
+#else
+  if (backend == AttentionBackend::kCudnn) {
+    return UnimplementedError("attention backend 'cudnn' needs LibTorch >= 2.3 (this is " +
+                              TorchVersionString() + ")");
+  }
 #endif
   return OkStatus();
 #else
@@ -157,6 +178,70 @@ std::string CudaDeviceName() {
   return prop.name;
 #else
   return "";
+#endif
+}
+
+struct CudaGraph::Impl {
+#ifdef COLON3R_WITH_CUDA
+  at::cuda::CUDAGraph graph;
+#endif
+  bool captured = false;
+};
+
+CudaGraph::CudaGraph() : impl_(std::make_unique<Impl>()) {}
+CudaGraph::~CudaGraph() = default;
+bool CudaGraph::captured() const { return impl_->captured; }
+
+Status CudaGraph::Capture(const std::function<Status()>& body, int warmup) {
+#ifdef COLON3R_WITH_CUDA
+  if (!at::hasCUDA()) return UnavailableError("CUDA graph: no CUDA device");
+  if (impl_->captured) return FailedPreconditionError("CUDA graph: already captured");
+  bool capturing = false;
+  try {
+    c10::cuda::device_synchronize();
+    c10::cuda::CUDAStream stream = c10::cuda::getStreamFromPool();
+    {
+      c10::cuda::CUDAStreamGuard guard(stream);
+      for (int i = 0; i < warmup; ++i) RETURN_IF_ERROR(body());
+      stream.synchronize();
+      // Thread-local capture mode: other threads of the process (DDS, logging) may call CUDA.
+      impl_->graph.capture_begin({0, 0}, cudaStreamCaptureModeThreadLocal);
+      capturing = true;
+      const Status status = body();
+      impl_->graph.capture_end();
+      capturing = false;
+      RETURN_IF_ERROR(status);
+    }
+    c10::cuda::device_synchronize();
+    impl_->captured = true;
+    return OkStatus();
+  } catch (const c10::Error& e) {
+    if (capturing) {
+      try {
+        impl_->graph.capture_end();
+      } catch (const c10::Error&) {  // the capture is invalid already; the first error tells why
+      }
+    }
+    return InternalError(std::string("CUDA graph capture failed: ") + e.what_without_backtrace());
+  }
+#else
+  (void)body;
+  (void)warmup;
+  return UnavailableError("CUDA graph: this build has no CUDA");
+#endif
+}
+
+Status CudaGraph::Replay() {
+  if (!impl_->captured) return FailedPreconditionError("CUDA graph: replay before capture");
+#ifdef COLON3R_WITH_CUDA
+  try {
+    impl_->graph.replay();
+    return OkStatus();
+  } catch (const c10::Error& e) {
+    return InternalError(std::string("CUDA graph replay failed: ") + e.what_without_backtrace());
+  }
+#else
+  return UnavailableError("CUDA graph: this build has no CUDA");
 #endif
 }
 

@@ -71,6 +71,7 @@ struct AdaptationRun {
   model::VggtConfig model_config;
   int image_size = 0;
   at::Device device = at::kCPU;
+  model::VggtForwardOptions forward;  // run.precision on `device` (every model forward)
   std::filesystem::path run_dir, checkpoints, logs;
   std::string state_path, log_path, weights_path, fingerprint;
 
@@ -102,12 +103,18 @@ struct Prediction {
   at::Tensor depth;
 };
 Result<Prediction> Predict(model::Vggt& model, const data::WindowTensors& window,
-                           const at::Device& device);
+                           const at::Device& device, const model::VggtForwardOptions& forward = {});
 
 // L_src of one labeled window: the VGGT objective (metric GT unless normalize_scale).
 Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& model,
                                                      const data::WindowTensors& window,
-                                                     const at::Device& device, bool normalize);
+                                                     const at::Device& device, bool normalize,
+                                                     const model::VggtForwardOptions& forward = {});
+
+// The forward options of run.precision on `device`: InvalidArgument naming run.precision for
+// another value or bf16 on the CPU.
+Result<model::VggtForwardOptions> TrainingForwardOptions(const config::Colon3rConfig& config,
+                                                         const at::Device& device);
 
 // A 0-dim tensor's value (0 when undefined).
 double Item(const at::Tensor& t);

@@ -34,7 +34,8 @@ namespace colon3r::adaptation {
 // predicted again, deterministically).
 class ReferenceCache {
  public:
-  ReferenceCache(std::shared_ptr<model::Vggt> reference, at::Device device, int64_t capacity);
+  ReferenceCache(std::shared_ptr<model::Vggt> reference, at::Device device, int64_t capacity,
+                 model::VggtForwardOptions forward = {});
   Result<at::Tensor> Depth(int64_t window_index, const data::WindowTensors& window);
   int64_t size() const { return static_cast<int64_t>(order_.size()); }
   int64_t capacity() const { return capacity_; }
@@ -43,6 +44,7 @@ class ReferenceCache {
  private:
   std::shared_ptr<model::Vggt> reference_;
   at::Device device_;
+  model::VggtForwardOptions forward_;
   int64_t capacity_, misses_ = 0;
   std::list<int64_t> order_;  // most recent first
   std::unordered_map<int64_t, std::pair<at::Tensor, std::list<int64_t>::iterator>> depth_;

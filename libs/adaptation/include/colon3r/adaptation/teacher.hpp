@@ -26,7 +26,8 @@ namespace colon3r::adaptation {
 Result<TeacherPrediction> PredictTeacher(model::Vggt& teacher, const data::WindowTensors& window,
                                          const at::Device& device, int64_t update,
                                          int64_t window_index, int64_t teacher_version,
-                                         int64_t weights_update);
+                                         int64_t weights_update,
+                                         const model::VggtForwardOptions& forward = {});
 
 // The teacher-side reliability of `window` from `prediction` (on `device`). The camera is the
 // prediction's or, with TargetCamera::kCalibrated, the window's own pinhole calibration. A teacher

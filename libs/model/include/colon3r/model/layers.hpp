@@ -154,19 +154,24 @@ class Mlp : public torch::nn::Module {
 // VGGT's 2-D rotary position embedding (§3.3): the first half of each head vector is rotated
 // with the y coordinate, the second with x; inside each half "rotate half" with
 // inv_freq_j = 1 / base^(2j/F) computed in float32; tables of length max(pos)+1 in the dtype
-// of q/k (angles in float32, then cast, then cos/sin).
+// of q/k (angles in float32, then cast, then cos/sin). The per-position cos / sin rows are
+// gathered once at construction (every block of a forward shares them), so Apply is
+// element-wise work only, with no host synchronisation (CUDA-graph capturable).
 class Rope2D {
  public:
-  // positions: [B',N,2] int64 (y, x); specials at (0,0), patches at (y+1, x+1).
-  Rope2D(at::Tensor positions, int64_t head_dim, at::ScalarType dtype, double base = 100.0);
-  // t: [B',heads,N,head_dim] -> same shape.
+  // positions: [B',N,2] int64 (y, x); specials at (0,0), patches at (y+1, x+1). B' may be 1
+  // and broadcast against the batch of Apply's input. table_length: max(positions) + 1 when
+  // the caller knows it (no device -> host read); 0 reads it from `positions`.
+  Rope2D(at::Tensor positions, int64_t head_dim, at::ScalarType dtype, double base = 100.0,
+         int64_t table_length = 0);
+  // t: [B,heads,N,head_dim] with B == B' or B' == 1 -> same shape.
   at::Tensor Apply(const at::Tensor& t) const;
   const at::Tensor& positions() const { return positions_; }
 
  private:
   at::Tensor positions_;
-  at::Tensor cos_;  // [max_pos+1, head_dim/2]
-  at::Tensor sin_;
+  // [B',1,N,head_dim/2] rows of the cos / sin tables at the y and x coordinates.
+  at::Tensor cos_y_, sin_y_, cos_x_, sin_x_;
 };
 
 // Multi-head self-attention (§3.4): qkv Linear (outputs [q|k|v], head-major), optional QK

@@ -55,6 +55,20 @@ struct VggtForwardOptions {
   std::optional<at::ScalarType> autocast_dtype;
 };
 
+// Inference precisions (bench-predict, predict, live mapping), from a float32 model:
+//   kFloat32       every module in float32 (the reference for the others' error bounds);
+//   kAutocastBf16  the official inference: float32 weights, aggregator under bf16 autocast
+//                  (every weight cast on every forward), heads float32;
+//   kBf16          aggregator weights cast to bf16 once, no autocast; camera and DPT heads
+//                  float32 (their inputs cast at the boundary);
+//   kBf16Heads     as kBf16, and the DPT heads in bf16 too (activations and outputs float32);
+//                  the camera head stays float32 (its iterative refinement is small and
+//                  precision-sensitive).
+enum class InferencePrecision { kFloat32, kAutocastBf16, kBf16, kBf16Heads };
+// "f32", "autocast", "bf16", "bf16-heads".
+const char* InferencePrecisionName(InferencePrecision precision);
+Result<InferencePrecision> ParseInferencePrecision(const std::string& name);
+
 class Vggt : public torch::nn::Module {
  public:
   static constexpr double kInitialFieldOfViewRadians = 1.5707963267948966;  // 90 degrees
@@ -69,8 +83,14 @@ class Vggt : public torch::nn::Module {
   // a field of view of kInitialFieldOfViewRadians (CameraHead::SetInitialFieldOfView).
   void ResetParameters(uint64_t seed);
 
+  // Casts the modules of a float32 model for `precision` and sets `options->autocast_dtype`
+  // to match; FailedPrecondition unless the model is float32 and, for the reduced precisions,
+  // on CUDA. One-way: a bf16 module is not cast back.
+  Status SetInferencePrecision(InferencePrecision precision, VggtForwardOptions* options);
+
   // images: [B,S,3,H,W] or [S,3,H,W] (B = 1), RGB in [0,1], floating (converted to the
-  // parameters' dtype and device), H and W multiples of patch_size, S >= 1.
+  // aggregator's dtype and device; the aggregated tokens to each head's dtype), H and W
+  // multiples of patch_size, S >= 1. Outputs are float32 when the heads are bf16.
   // InvalidArgument names the violated constraint; c10::Error becomes Internal.
   Result<VggtOutput> Forward(const at::Tensor& images, const VggtForwardOptions& options = {});
 

@@ -5,6 +5,8 @@
 #include <ATen/ATen.h>
 #include <torch/version.h>
 
+#include <functional>
+#include <memory>
 #include <string>
 
 #include "colon3r/core/status.hpp"
@@ -37,11 +39,13 @@ at::Tensor ScaledDotProductAttention(const at::Tensor& q, const at::Tensor& k,
 //   kFlash      FlashAttention-2 only (fp16 / bf16 on sm80+; errors on other dtypes);
 //   kEfficient  memory-efficient attention only;
 //   kMath       the reference math kernel only (exact softmax; any dtype, CPU and CUDA);
-//   kFlashOrEfficient  flash where it applies, else memory-efficient (no silent math fallback).
+//   kFlashOrEfficient  flash where it applies, else memory-efficient (no silent math fallback);
+//   kCudnn      cuDNN's fused attention only (LibTorch >= 2.3; bf16 / fp16 on sm80+).
 // On 1.13 only the plain formula exists: kMath and kAll are accepted, the others return
 // Unimplemented.
-enum class AttentionBackend { kAll, kFlash, kEfficient, kMath, kFlashOrEfficient };
+enum class AttentionBackend { kAll, kFlash, kEfficient, kMath, kFlashOrEfficient, kCudnn };
 const char* AttentionBackendName(AttentionBackend backend);  // "all", "flash", ...
+Result<AttentionBackend> ParseAttentionBackend(const std::string& name);
 Status SetAttentionBackend(AttentionBackend backend);
 
 // RAII: autocast for `device` (kCUDA or kCPU) enabled or disabled with `dtype`, restoring the
@@ -69,5 +73,27 @@ int64_t CudaPeakAllocatedBytes();
 int64_t CudaPeakReservedBytes();
 // "NVIDIA H100 80GB HBM3" or "" without CUDA.
 std::string CudaDeviceName();
+
+// A CUDA graph of a fixed-shape computation (LibTorch's at::cuda::CUDAGraph). Capture runs
+// `body` `warmup` times on a side stream (cuBLAS / cuDNN handles, kernel selection), then once
+// more under stream capture; Replay re-launches the captured kernels on the current stream,
+// reading and writing the very device memory the captured run used (inputs copied into the
+// tensors the body read; outputs are the tensors it produced). The body must not synchronise
+// with the host nor copy from host memory. Without CUDA: Unavailable.
+class CudaGraph {
+ public:
+  CudaGraph();
+  ~CudaGraph();
+  CudaGraph(const CudaGraph&) = delete;
+  CudaGraph& operator=(const CudaGraph&) = delete;
+
+  Status Capture(const std::function<Status()>& body, int warmup = 2);
+  Status Replay();
+  bool captured() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
 
 }  // namespace colon3r

@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# Run ON THE GPU MACHINE after tools/gpu/build.sh (targets colon3r at least): the speed table of
+# the GPU issue in one device call, as Markdown on stdout and JSON under $OUT:
+#   predict  VGGT-1B forward, 1 / 8 / 32 frames of 518 x 518, per precision (official bf16
+#            autocast; bf16 weights; bf16 DPT heads too), SDPA backend and CUDA graph, each
+#            checked against the float32 forward of the same random weights;
+#   update   one stage-2 update (Colon3R mode: teacher, reliability, 3 source + 1 target
+#            microbatch of 8 frames, gate) with the `small` preset at 224 px and with VGGT-1B at
+#            518 px (LoRA r16 on the last 12 global blocks), random Theta_0.
+# COLON3R_BENCH_PARTS="predict update" selects parts; COLON3R_BENCH_ITERS the timed runs.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+BIN=${COLON3R_BUILD_DIR:-build-gpu}/bin/colon3r
+R=${OUT:-/tmp}
+D=/tmp/colon3r-bench
+ITERS=${COLON3R_BENCH_ITERS:-10}
+mkdir -p "$D"
+for part in ${COLON3R_BENCH_PARTS:-predict update}; do
+  case "$part" in
+    predict)
+      "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda \
+        --precision autocast,bf16,bf16-heads --attention flash_or_efficient,cudnn --graph \
+        --iters "$ITERS" --warmup 3 --json "$R/bench-predict.json" | tee "$R/bench-predict.md"
+      ;;
+    update)
+      for s in "phantom c3vd 1" "synthetic simcol3d 2" "invivo video 3"; do
+        set -- $s
+        [ -d "$D/data/$1" ] || "$BIN" simulate --domain "$1" --format "$2" --frames 24 \
+          --seed "$3" --size 518x392 --out "$D/data/$1" >/dev/null
+      done
+      for preset in small vggt_1b; do
+        size=224; blocks=4; updates=$ITERS
+        if [ "$preset" = vggt_1b ]; then size=518; blocks=12; updates=$(( ITERS < 5 ? ITERS : 5 )); fi
+        cat > "$D/$preset.pbtxt" <<CFG
+logging { level: "warn" }
+seed: 1
+window { frames: 8 }
+model { preset: "$preset" image_size: $size }
+optimizer { peak_lr: 1e-4 warmup_updates: 5 }
+lora { rank: 16 alpha: 16 last_global_blocks: $blocks }
+adaptation { updates: 100 source_microbatches: 3 mode: "colon3r"
+  gate { hold_updates: 5 ema_momentum: 0.996 tau_sup: 0.05 } }
+data {
+  source { format: "c3vd" root: "$D/data/phantom" stride: 4 }
+  source { format: "simcol3d" root: "$D/data/synthetic" stride: 4 }
+  target { format: "video" root: "$D/data/invivo" stride: 4 }
+}
+run { dir: "$D/run-$preset" device: "cuda" }
+CFG
+        "$BIN" bench-update --config "$D/$preset.pbtxt" --random-theta0 --updates "$updates" \
+          --warmup 2 --json "$R/bench-update-$preset.json" | tee "$R/bench-update-$preset.md"
+      done
+      ;;
+    *) echo "gpu/bench: unknown part '$part' (predict, update)" >&2; exit 2 ;;
+  esac
+done
+nvidia-smi --query-gpu=name,memory.used --format=csv,noheader || true
