@@ -133,6 +133,10 @@ Status RunBenchPredict(const Flags& flags) {
   ASSIGN_OR_RETURN(const long long iters, flags.GetInt("iters"));
   ASSIGN_OR_RETURN(const long long warmup, flags.GetInt("warmup"));
   const bool graphs = flags.GetSwitch("graph");
+  const std::string parts = flags.Get("parts");
+  if (parts != "all" && parts != "aggregator") {
+    return InvalidArgumentError("--parts '" + parts + "': expected all or aggregator");
+  }
   if (size < config.patch_size || size % config.patch_size != 0) {
     return InvalidArgumentError("--size " + std::to_string(size) + ": must be a multiple of " +
                                 std::to_string(config.patch_size));
@@ -162,7 +166,7 @@ Status RunBenchPredict(const Flags& flags) {
     if (backends.empty()) return InvalidArgumentError("--attention: empty");
   }
   const AttentionBackend reference_backend =
-      cuda ? AttentionBackend::kEfficient : AttentionBackend::kMath;
+      cuda ? AttentionBackend::kAll : AttentionBackend::kMath;
   RETURN_IF_ERROR(SetAttentionBackend(reference_backend));
 
   log->info("building {} with random weights", flags.Get("config"));
@@ -214,6 +218,7 @@ Status RunBenchPredict(const Flags& flags) {
   for (const InferencePrecision precision : precisions) {
     model::VggtForwardOptions options;
     RETURN_IF_ERROR(vggt->SetInferencePrecision(precision, &options));
+    if (parts == "aggregator") options.camera = options.depth = options.points = false;
     for (const AttentionBackend b : backends) {
       // cuDNN and flash attention have no float32 kernels.
       if (precision == InferencePrecision::kFloat32 &&
@@ -224,8 +229,19 @@ Status RunBenchPredict(const Flags& flags) {
       RETURN_IF_ERROR(SetAttentionBackend(backend));
       for (const int64_t frames : frame_counts) {
         const at::Tensor& images = inputs[frames];
-        ASSIGN_OR_RETURN(const model::VggtOutput eager, vggt->Forward(images, options));
-        const Errors eager_err = Compare(ReferenceOf(eager), references[frames]);
+        auto first = vggt->Forward(images, options);
+        if (!first.ok()) {  // e.g. no kernel of this backend for the shape: say so, go on
+          table += "| " + std::to_string(frames) + " | " +
+                   model::InferencePrecisionName(precision) + " | " + AttentionBackendName(b) +
+                   " | failed: " + first.status().message() + " |\n";
+          log->warn("frames={} precision={} attention={} failed: {}", frames,
+                    model::InferencePrecisionName(precision), AttentionBackendName(b),
+                    first.status().message());
+          continue;
+        }
+        const model::VggtOutput eager = std::move(*first);
+        const Errors eager_err =
+            parts == "all" ? Compare(ReferenceOf(eager), references[frames]) : Errors{};
         ASSIGN_OR_RETURN(const Timing t, TimeRuns(warmup, iters, [&]() -> Status {
                            return vggt->Forward(images, options).status();
                          }));
@@ -235,7 +251,8 @@ Status RunBenchPredict(const Flags& flags) {
         ASSIGN_OR_RETURN(std::unique_ptr<model::VggtGraph> graph,
                          model::VggtGraph::Capture(vggt, images.sizes().vec(), options));
         ASSIGN_OR_RETURN(const model::VggtOutput replayed, graph->Run(images));
-        const Errors graph_err = Compare(ReferenceOf(replayed), references[frames]);
+        const Errors graph_err =
+            parts == "all" ? Compare(ReferenceOf(replayed), references[frames]) : Errors{};
         ASSIGN_OR_RETURN(const Timing g, TimeRuns(warmup, iters, [&]() -> Status {
                            return graph->Run(images).status();
                          }));
@@ -274,6 +291,8 @@ Command BenchPredictCommand() {
             false, false, "autocast,bf16,bf16-heads"},
            {"attention", "comma-separated SDPA backends (CUDA): flash_or_efficient, cudnn, ...",
             false, false, "flash_or_efficient"},
+           {"parts", "all (every head but track) or aggregator (no head: the split of the time)",
+            false, false, "all"},
            {"graph", "also time each non-autocast precision as a replayed CUDA graph", true, false,
             ""},
            {"size", "square frame size in pixels (multiple of 14)", false, false, "518"},

@@ -146,15 +146,24 @@ void CudaSynchronize() {
 
 void CudaResetPeakMemory() {
 #ifdef COLON3R_WITH_CUDA
-  if (at::hasCUDA()) c10::cuda::CUDACachingAllocator::resetPeakStats(c10::cuda::current_device());
+  if (!at::hasCUDA()) return;
+  try {
+    c10::cuda::CUDACachingAllocator::resetPeakStats(c10::cuda::current_device());
+  } catch (const c10::Error&) {  // the allocator is not initialised: nothing allocated yet
+  }
 #endif
 }
 
 int64_t CudaPeakAllocatedBytes() {
 #ifdef COLON3R_WITH_CUDA
   if (!at::hasCUDA()) return 0;
-  const auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(c10::cuda::current_device());
-  return stats.allocated_bytes[0].peak;  // [0] = StatType::AGGREGATE
+  try {
+    const auto stats =
+        c10::cuda::CUDACachingAllocator::getDeviceStats(c10::cuda::current_device());
+    return stats.allocated_bytes[0].peak;  // [0] = StatType::AGGREGATE
+  } catch (const c10::Error&) {  // the allocator is not initialised: nothing allocated yet
+    return 0;
+  }
 #else
   return 0;
 #endif
@@ -163,8 +172,13 @@ int64_t CudaPeakAllocatedBytes() {
 int64_t CudaPeakReservedBytes() {
 #ifdef COLON3R_WITH_CUDA
   if (!at::hasCUDA()) return 0;
-  const auto stats = c10::cuda::CUDACachingAllocator::getDeviceStats(c10::cuda::current_device());
-  return stats.reserved_bytes[0].peak;
+  try {
+    const auto stats =
+        c10::cuda::CUDACachingAllocator::getDeviceStats(c10::cuda::current_device());
+    return stats.reserved_bytes[0].peak;
+  } catch (const c10::Error&) {
+    return 0;
+  }
 #else
   return 0;
 #endif
