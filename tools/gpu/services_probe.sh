@@ -39,7 +39,9 @@ CFG
 cfg "$D/theta0" cuda > "$D/theta0.pbtxt"
 "$BIN" train-source --config "$D/theta0.pbtxt" > "$D/train.log" 2>&1
 python3 tools/gpu/fix_camera.py "$D/theta0/checkpoints/theta0.safetensors" "$D/theta0.safetensors"
-rate() { grep -o "$UPDATES/$UPDATES (100%) [0-9.]* upd/s" "$1" | tail -1 | awk '{print $3}'; }
+# The rate of the progress line (info level: COLON3R_LOG_LEVEL must not hide it).
+unset COLON3R_LOG_LEVEL
+rate() { { grep -o "$UPDATES/$UPDATES (100%) [0-9.]* upd/s" "$1" || true; } | tail -1 | awk '{print $3}'; }
 cfg "$D/single" cuda > "$D/single.pbtxt"
 "$BIN" adapt --config "$D/single.pbtxt" --init "$D/theta0.safetensors" > "$D/single.log" 2>&1
 cfg "$D/lockstep" cuda > "$D/lockstep.pbtxt"
