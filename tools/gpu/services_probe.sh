@@ -5,6 +5,7 @@
 # `colon3r launch` lockstep and pipelined with teacher / student / reliability on cuda:0.
 # Prints the updates per second of each (the trainer's own progress line: start-up excluded).
 set -euo pipefail
+unset COLON3R_LOG_LEVEL  # the rates are read from the info-level progress lines
 cd "$(dirname "$0")/../.."
 BIN=${COLON3R_BUILD_DIR:-build-gpu}/bin/colon3r
 D=${OUT:-/tmp}/probe
@@ -39,8 +40,6 @@ CFG
 cfg "$D/theta0" cuda > "$D/theta0.pbtxt"
 "$BIN" train-source --config "$D/theta0.pbtxt" > "$D/train.log" 2>&1
 python3 tools/gpu/fix_camera.py "$D/theta0/checkpoints/theta0.safetensors" "$D/theta0.safetensors"
-# The rate of the progress line (info level: COLON3R_LOG_LEVEL must not hide it).
-unset COLON3R_LOG_LEVEL
 rate() { { grep -o "$UPDATES/$UPDATES (100%) [0-9.]* upd/s" "$1" || true; } | tail -1 | awk '{print $3}'; }
 cfg "$D/single" cuda > "$D/single.pbtxt"
 "$BIN" adapt --config "$D/single.pbtxt" --init "$D/theta0.safetensors" > "$D/single.log" 2>&1
