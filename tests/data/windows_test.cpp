@@ -8,6 +8,7 @@
 
 #include "colon3r/data/c3vd.hpp"
 #include "colon3r/data/simcol3d.hpp"
+#include "colon3r/data/window_dataset.hpp"
 #include "colon3r/testing/paths.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 #include "io_fixtures.hpp"
@@ -143,6 +144,47 @@ TEST(Windows, DatasetEntryPointsDispatchByFormat) {
   }
   EXPECT_THAT(ParseDatasetFormat("kitti"),
               StatusIs(StatusCode::kInvalidArgument, HasSubstr("kitti")));
+}
+
+// A dataset given with the wrong --format is refused, not read as something else (a C3VD folder
+// as an image-folder video would be 12 "frames" of colour, depth and normal images); the format
+// is detected where the layout is unambiguous; a root with both labeled layouts is refused.
+TEST(Windows, EachLayoutIsDetectedAndAMismatchOrAMixIsRefusedNamingIt) {
+  TempDir tmp;
+  const Sequence seq = MakeSequence(4, testing::SmallPinhole(16, 12));
+  for (const char* name : {"c3vd", "simcol3d", "video"}) {
+    ASSERT_OK_AND_ASSIGN(const DatasetFormat format, ParseDatasetFormat(name));
+    const std::string root = tmp.File(std::string("root_") + name);
+    ASSERT_OK(WriteDataset(format, seq, root + "/seq1"));
+    ASSERT_OK_AND_ASSIGN(const DatasetFormat detected, DetectDatasetFormat(root));
+    EXPECT_EQ(detected, format) << name;
+    ASSERT_OK_AND_ASSIGN(const DatasetFormat resolved, ResolveDatasetFormat("", root));
+    EXPECT_EQ(resolved, format) << name;
+    EXPECT_OK(CheckSequenceLayout(format, root + "/seq1"));
+  }
+  const std::string c3vd = tmp.File("root_c3vd") + "/seq1";
+  EXPECT_THAT(ReadDataset(DatasetFormat::kVideo, c3vd).status(),
+              StatusIs(StatusCode::kInvalidArgument,
+                       HasSubstr("is a c3vd sequence, not a video")));
+  EXPECT_THAT(DiscoverSequences(DatasetFormat::kVideo, tmp.File("root_c3vd")).status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("use --format c3vd")));
+  EXPECT_THAT(ReadDataset(DatasetFormat::kVideo, tmp.File("root_simcol3d") + "/seq1").status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("simcol3d sequence")));
+  EXPECT_THAT(ReadDataset(DatasetFormat::kC3vd, tmp.File("root_video") + "/seq1").status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("found the layout of: video")));
+
+  // One root, both labeled layouts.
+  const std::string mixed = tmp.File("mixed");
+  ASSERT_OK(WriteDataset(DatasetFormat::kC3vd, seq, mixed + "/a"));
+  ASSERT_OK(WriteDataset(DatasetFormat::kSimcol3d, seq, mixed + "/b"));
+  EXPECT_THAT(DetectDatasetFormat(mixed).status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("several layouts: c3vd")));
+  // One folder, both labeled layouts.
+  ASSERT_OK(WriteDataset(DatasetFormat::kSimcol3d, seq, mixed + "/a"));
+  EXPECT_THAT(ReadDataset(DatasetFormat::kC3vd, mixed + "/a").status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("mixed folder")));
+  EXPECT_THAT(DetectDatasetFormat(tmp.File("nothing")).status(),
+              StatusIs(StatusCode::kNotFound, HasSubstr("does not exist")));
 }
 
 }  // namespace

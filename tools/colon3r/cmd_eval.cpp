@@ -21,7 +21,7 @@ namespace {
 
 Status RunEval(const Flags& flags) {
   auto log = GetLogger("eval");
-  auto format = data::ParseDatasetFormat(flags.Get("format"));
+  auto format = data::ResolveDatasetFormat(flags.Get("format"), flags.Get("data"));
   if (!format.ok()) return format.status().WithContext("--format");
   ASSIGN_OR_RETURN(const int64_t max_windows, flags.GetIntAtLeast("max-windows", 0));
   ASSIGN_OR_RETURN(const int64_t stride, flags.GetIntAtLeast("stride", 0));
@@ -103,7 +103,7 @@ Command EvalCommand() {
       "eval",
       "evaluate a checkpoint on a dataset (METHOD.md §6: AbsRel, delta_1, pointmap L2/p95, RPE, "
       "CV) and optionally write an HTML/Markdown/JSON report",
-      "colon3r eval --checkpoint C --data DIR --format c3vd|simcol3d|video [--protocol P] "
+      "colon3r eval --checkpoint C --data DIR [--format c3vd|simcol3d|video] [--protocol P] "
       "[--json] [--out REPORT_DIR] [--max-windows N] [--image-size N] [--stride N] "
       "[--window-frames T] [--report-windows N] [--intrinsics predicted|calibrated] "
       "[--device cpu|cuda]",
@@ -111,7 +111,7 @@ Command EvalCommand() {
           {"checkpoint", "VGGT weights (official model.safetensors or a Colon3R checkpoint)", false,
            true, ""},
           {"data", "dataset root: a sequence or a folder of sequences", false, true, ""},
-          {"format", "dataset layout: c3vd, simcol3d or video", false, true, ""},
+          {"format", "dataset layout: c3vd, simcol3d or video (default: detected)", false, false, ""},
           {"protocol", "protocol file (configs/protocols/*.txt) listing the windows", false, false,
            ""},
           {"json", "print the JSON of metrics.json instead of the Markdown table", true, false, ""},

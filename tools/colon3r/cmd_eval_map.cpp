@@ -240,7 +240,7 @@ Result<mapping::MapEvalOptions> OptionsFromFlags(const Flags& flags) {
 
 Status RunEvalMap(const Flags& flags) {
   auto log = GetLogger("eval-map");
-  auto format = data::ParseDatasetFormat(flags.Get("format"));
+  auto format = data::ResolveDatasetFormat(flags.Get("format"), flags.Get("data"));
   if (!format.ok()) return format.status().WithContext("--format");
   ASSIGN_OR_RETURN(const mapping::MapEvalOptions options, OptionsFromFlags(flags));
   const std::string map_dir = flags.Get("map");
@@ -267,14 +267,14 @@ Command EvalMapCommand() {
       "eval-map",
       "map quality against ground truth: ATE after Sim(3) alignment, chamfer distance to the seen "
       "surface, coverage within 2 mm",
-      "colon3r eval-map --map DIR --data D --format c3vd|simcol3d|video [--json] "
+      "colon3r eval-map --map DIR --data D [--format c3vd|simcol3d|video] [--json] "
       "[--coverage-threshold-cm X] [--gt-voxel-cm X] [--timestamp-tolerance-s X] "
       "[--gt-frame-period-s X]",
       {
           {"map", "a map directory (map.ply, trajectory.txt) or a folder of them, one per sequence",
            false, true, ""},
           {"data", "the ground truth: a sequence, or a folder of sequences", false, true, ""},
-          {"format", "dataset layout: c3vd, simcol3d or video", false, true, ""},
+          {"format", "dataset layout: c3vd, simcol3d or video (default: detected)", false, false, ""},
           {"json", "print one JSON object (ate, chamfer in cm; coverage as a fraction)", true,
            false, ""},
           {"coverage-threshold-cm", "a GT surface sample is covered within this distance", false,

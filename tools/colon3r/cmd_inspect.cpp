@@ -1,4 +1,4 @@
-// `colon3r inspect DIR --format c3vd|simcol3d|video [--json] [--camera FILE]`: what a
+// `colon3r inspect DIR [--format c3vd|simcol3d|video] [--json] [--camera FILE]`: what a
 // dataset folder holds, read through the libs/data readers: frame count, image size, camera
 // model and parameters, depth range in cm (valid pixels only: the formats' 0 and saturation
 // values are invalid), first and last world-to-camera pose (cm) and the trajectory length (sum
@@ -20,6 +20,7 @@
 #include "colon3r/data/c3vd.hpp"
 #include "colon3r/data/simcol3d.hpp"
 #include "colon3r/data/video.hpp"
+#include "colon3r/data/window_dataset.hpp"
 #include "colon3r/data/windows.hpp"
 #include "commands.hpp"
 
@@ -149,7 +150,8 @@ Status RunInspect(const Flags& flags) {
                                 std::to_string(flags.positional().size()) + " arguments");
   }
   const std::string dir = flags.positional()[0];
-  ASSIGN_OR_RETURN(const data::DatasetFormat format, data::ParseDatasetFormat(flags.Get("format")));
+  ASSIGN_OR_RETURN(const data::DatasetFormat format,
+                   data::ResolveDatasetFormat(flags.Get("format"), dir));
   ASSIGN_OR_RETURN(const Summary s, Summarise(format, dir, flags.Get("camera")));
   const nlohmann::json camera = CameraJson(s.camera);
   if (flags.GetSwitch("json")) {
@@ -196,8 +198,8 @@ Status RunInspect(const Flags& flags) {
 Command InspectCommand() {
   return {"inspect",
           "summarise a dataset folder: frames, image size, camera, depth range, poses, path length",
-          "colon3r inspect DIR --format c3vd|simcol3d|video [--json] [--camera FILE]",
-          {{"format", "layout of DIR: c3vd, simcol3d or video", false, true, ""},
+          "colon3r inspect DIR [--format c3vd|simcol3d|video] [--json] [--camera FILE]",
+          {{"format", "layout of DIR: c3vd, simcol3d or video (default: detected)", false, false, ""},
            {"json", "print one JSON object", true, false, ""},
            {"camera",
             "camera_intrinsics.txt (c3vd, video); takes precedence over one found beside the data",

@@ -58,7 +58,7 @@ Result<config::Colon3rConfig> ReadConfig(const Flags& flags) {
 
 Result<Reconstruction> Prepare(const Flags& flags, const config::Colon3rConfig& config) {
   Reconstruction r;
-  auto format = data::ParseDatasetFormat(flags.Get("format"));
+  auto format = data::ResolveDatasetFormat(flags.Get("format"), flags.Get("data"));
   if (!format.ok()) return format.status().WithContext("--format");
   r.format = *format;
   const std::string intrinsics = flags.Get("intrinsics");
@@ -190,13 +190,13 @@ Command ReconstructCommand() {
   return {"reconstruct",
           "build the 3D map of every sequence of a dataset: windows chained by robust Sim(3), "
           "fused points, surface, trajectory (PLY, glTF, TUM, PNG, map.json)",
-          "colon3r reconstruct --checkpoint C --data D --format c3vd|simcol3d|video --out DIR "
+          "colon3r reconstruct --checkpoint C --data D [--format c3vd|simcol3d|video] --out DIR "
           "[--config CFG] [--device cpu|cuda|cuda:N] [--max-windows N] "
           "[--intrinsics predicted|calibrated]",
           {{"checkpoint", "VGGT weights (official model.safetensors or a Colon3R checkpoint)",
             false, true, ""},
            {"data", "dataset root: a sequence or a folder of sequences", false, true, ""},
-           {"format", "dataset layout: c3vd, simcol3d or video", false, true, ""},
+           {"format", "dataset layout: c3vd, simcol3d or video (default: detected)", false, false, ""},
            {"out", "map directory (one sequence) or parent of one per sequence", false, true, ""},
            {"config",
             "configuration (.pbtxt): window.frames, the map block, model.image_size (defaults "

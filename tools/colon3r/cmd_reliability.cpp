@@ -87,7 +87,7 @@ Result<data::WindowTensors> LoadTheWindow(const Flags& flags, data::DatasetForma
 
 Status RunReliability(const Flags& flags) {
   auto log = GetLogger("reliability");
-  auto format = data::ParseDatasetFormat(flags.Get("format"));
+  auto format = data::ResolveDatasetFormat(flags.Get("format"), flags.Get("data"));
   if (!format.ok()) return format.status().WithContext("--format");
   ASSIGN_OR_RETURN(const int64_t window_frames, flags.GetIntAtLeast("window-frames", 2));
   const std::string intrinsics = flags.Get("intrinsics");
@@ -220,12 +220,12 @@ Command ReliabilityCommand() {
       "reliability",
       "render every reliability term of one window (METHOD.md §5: w_seq, w_pair, w_pix and its "
       "factors) as PNGs with a JSON summary and an HTML page",
-      "colon3r reliability --data DIR --format c3vd|simcol3d|video --out DIR [--start N] "
+      "colon3r reliability --data DIR [--format c3vd|simcol3d|video] --out DIR [--start N] "
       "[--window-frames T] [--teacher W.safetensors] [--student W.safetensors] [--config FILE] "
       "[--image-size N] [--intrinsics predicted|calibrated]",
       {
           {"data", "dataset root: a sequence or a folder of sequences", false, true, ""},
-          {"format", "dataset layout: c3vd, simcol3d or video", false, true, ""},
+          {"format", "dataset layout: c3vd, simcol3d or video (default: detected)", false, false, ""},
           {"out", "report folder (<term>.png, pairs.png, frames.png, summary.json, index.html)",
            false, true, ""},
           {"start",

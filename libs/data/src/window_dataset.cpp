@@ -54,7 +54,53 @@ Result<std::vector<std::string>> DiscoverSequences(DatasetFormat format, const s
     return NotFoundError("dataset root '" + root + "' holds no " + DatasetFormatName(format) +
                          " sequence (itself or sub-folders)");
   }
+  for (const std::string& path : out) {
+    Status layout = CheckSequenceLayout(format, path);
+    if (!layout.ok()) return layout.WithContext("dataset root '" + root + "'");
+  }
   return out;
+}
+
+Result<DatasetFormat> ResolveDatasetFormat(std::string_view name, const std::string& root) {
+  if (name.empty() || name == "auto") return DetectDatasetFormat(root);
+  return ParseDatasetFormat(name);
+}
+
+Result<DatasetFormat> DetectDatasetFormat(const std::string& root) {
+  std::error_code ec;
+  if (!fs::exists(root, ec)) return NotFoundError("dataset root '" + root + "' does not exist");
+  // Candidate sequence folders of every reader, each classified by its own layout.
+  std::vector<std::string> candidates;
+  for (DatasetFormat f : {DatasetFormat::kC3vd, DatasetFormat::kSimcol3d, DatasetFormat::kVideo}) {
+    Discover(f, fs::path(root), 2, candidates);
+  }
+  std::map<DatasetFormat, std::string> kinds;  // layout -> first sequence of it
+  for (const std::string& path : candidates) {
+    const std::vector<DatasetFormat> layouts = SequenceLayouts(path);
+    if (layouts.empty()) continue;
+    // The labeled layouts before the image folder, which every labeled folder also is.
+    const DatasetFormat kind = layouts.front();
+    if (kind == DatasetFormat::kC3vd && layouts.size() > 1 &&
+        layouts[1] == DatasetFormat::kSimcol3d) {
+      return CheckSequenceLayout(kind, path).WithContext("dataset root '" + root + "'");
+    }
+    kinds.try_emplace(kind, path);
+  }
+  if (kinds.empty()) {
+    return NotFoundError("dataset root '" + root +
+                         "' holds no C3VD, SimCol3D or video sequence (itself or two levels of "
+                         "sub-folders)");
+  }
+  if (kinds.size() > 1) {
+    std::string found;
+    for (const auto& [kind, path] : kinds) {
+      found += std::string(found.empty() ? "" : ", ") + DatasetFormatName(kind) + " ('" + path +
+               "')";
+    }
+    return InvalidArgumentError("dataset root '" + root + "' holds sequences of several layouts: " +
+                                found + "; give each its own root");
+  }
+  return kinds.begin()->first;
 }
 
 Result<std::vector<WindowRef>> ListWindows(const DatasetSpec& spec) {

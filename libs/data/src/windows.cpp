@@ -1,5 +1,8 @@
 #include "colon3r/data/windows.hpp"
 
+#include <algorithm>
+#include <cctype>
+
 #include <filesystem>
 #include <set>
 
@@ -157,6 +160,7 @@ Result<Sequence> SliceSequence(const Sequence& seq, int64_t start, int64_t frame
 
 Result<Sequence> ReadDataset(DatasetFormat format, const std::string& path,
                              const FrameRange& range) {
+  RETURN_IF_ERROR(CheckSequenceLayout(format, path));
   switch (format) {
     case DatasetFormat::kC3vd: {
       C3vdReadOptions options;
@@ -187,6 +191,69 @@ Result<int64_t> CountDatasetFrames(DatasetFormat format, const std::string& path
       return CountVideoFrames(path);
   }
   return InternalError("unknown dataset format");
+}
+
+namespace {
+
+// A video file, or a folder holding one: a video sequence (its gt/ folder, which the C3VD reader
+// would accept as a nested depth-only sequence, is its ground truth).
+bool HasVideoFile(const std::string& path) {
+  auto is_video = [](const fs::path& p) {
+    std::string e = p.extension().string();
+    std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return std::tolower(c); });
+    return e == ".avi" || e == ".mp4" || e == ".mkv" || e == ".mov" || e == ".m4v";
+  };
+  std::error_code ec;
+  if (fs::is_regular_file(path, ec)) return is_video(path);
+  if (!fs::is_directory(path, ec)) return false;
+  for (const auto& entry : fs::directory_iterator(path, ec)) {
+    if (entry.is_regular_file(ec) && is_video(entry.path())) return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+std::vector<DatasetFormat> SequenceLayouts(const std::string& path) {
+  if (HasVideoFile(path)) return {DatasetFormat::kVideo};
+  std::vector<DatasetFormat> out;
+  for (DatasetFormat f : {DatasetFormat::kC3vd, DatasetFormat::kSimcol3d, DatasetFormat::kVideo}) {
+    auto count = CountDatasetFrames(f, path);
+    if (count.ok() && *count > 0) out.push_back(f);
+  }
+  return out;
+}
+
+Status CheckSequenceLayout(DatasetFormat format, const std::string& path) {
+  const std::vector<DatasetFormat> found = SequenceLayouts(path);
+  auto has = [&found](DatasetFormat f) {
+    return std::find(found.begin(), found.end(), f) != found.end();
+  };
+  const bool c3vd = has(DatasetFormat::kC3vd), simcol = has(DatasetFormat::kSimcol3d);
+  if (c3vd && simcol) {
+    return InvalidArgumentError("'" + path +
+                                "' is a mixed folder: it holds both a C3VD sequence "
+                                "(<n>_color.png, <n>_depth.tiff, pose.txt) and a SimCol3D one "
+                                "(FrameBuffer_<n>.png, Depth_<n>.png); separate them");
+  }
+  if (format == DatasetFormat::kVideo && (c3vd || simcol)) {
+    const char* name = c3vd ? "c3vd" : "simcol3d";
+    return InvalidArgumentError("'" + path + "' is a " + std::string(name) +
+                                " sequence, not a video: reading it as one would take its "
+                                "colour, depth and normal images for frames; use --format " +
+                                name + " (or leave --format out)");
+  }
+  if (!has(format)) {
+    if (found.empty()) {
+      return NotFoundError("'" + path + "' is no " + std::string(DatasetFormatName(format)) +
+                           " sequence (no reader accepts it)");
+    }
+    std::string names;
+    for (DatasetFormat f : found) names += std::string(names.empty() ? "" : ", ") + DatasetFormatName(f);
+    return InvalidArgumentError("'" + path + "' is no " + std::string(DatasetFormatName(format)) +
+                                " sequence; found the layout of: " + names);
+  }
+  return OkStatus();
 }
 
 Status WriteDataset(DatasetFormat format, const Sequence& seq, const std::string& path) {

@@ -34,6 +34,12 @@ struct DatasetSpec {
 // The sequence paths under `root` for `format`: root itself when it reads as one sequence, else
 // every sub-folder that does (depth-first, sorted). NotFound naming root when there is none.
 Result<std::vector<std::string>> DiscoverSequences(DatasetFormat format, const std::string& root);
+// The one format of the sequences under `root` (itself or two levels of sub-folders): the
+// labeled layouts first, video when neither is found. InvalidArgument for a root holding
+// sequences of both labeled layouts, NotFound for none.
+Result<DatasetFormat> DetectDatasetFormat(const std::string& root);
+// `name` parsed, or detected under `root` when it is empty or "auto".
+Result<DatasetFormat> ResolveDatasetFormat(std::string_view name, const std::string& root);
 
 struct WindowRef {
   std::string path;  // sequence path on disk

@@ -78,6 +78,15 @@ Result<Sequence> ReadDataset(DatasetFormat format, const std::string& path,
                              const FrameRange& range = {});
 // Number of frames without decoding images (video: decodes headers / grabs frames).
 Result<int64_t> CountDatasetFrames(DatasetFormat format, const std::string& path);
+
+// The formats whose reader accepts `path` as one sequence of at least one frame, in enum order;
+// a video file or a folder holding one is a video sequence only.
+std::vector<DatasetFormat> SequenceLayouts(const std::string& path);
+// OK when `path` is a `format` sequence and no other layout's: a C3VD or SimCol3D folder is not
+// read as an image-folder video (its colour, depth and normal images would become "frames"), and
+// a folder that both labeled readers accept is mixed. InvalidArgument naming the path, the
+// layout(s) found and the --format to use; NotFound when no reader accepts it.
+Status CheckSequenceLayout(DatasetFormat format, const std::string& path);
 // Writes `seq` in `format` with the writers' default options (video: `path` is a folder that
 // receives video.avi + gt/).
 Status WriteDataset(DatasetFormat format, const Sequence& seq, const std::string& path);
