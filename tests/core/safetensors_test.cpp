@@ -208,6 +208,32 @@ TEST_F(BrokenFile, TruncatedDataNamesTheTensor) {
               StatusIs(StatusCode::kDataLoss, AllOf(HasSubstr("tensor 'b'"), HasSubstr("truncated"))));
 }
 
+// Hostile headers (issue: every parser bounded and total): a shape whose byte size wraps around
+// 64 bits to the span it claims, one far beyond the file, and a tensor named twice (JSON keeps
+// the last of duplicate keys) are refused, not read.
+TEST_F(BrokenFile, ShapeWhoseByteSizeOverflowsIsRefused) {
+  // 2^62 x 4 bytes = 2^64 = 0 (mod 2^64): would match data_offsets [0, 0].
+  EXPECT_THAT(
+      OpenRaw(RawFile(R"({"a":{"dtype":"F32","shape":[4611686018427387904],"data_offsets":[0,0]}})",
+                      "")),
+      StatusIs(StatusCode::kDataLoss, AllOf(HasSubstr("tensor 'a'"), HasSubstr("needs more bytes"))));
+  EXPECT_THAT(
+      OpenRaw(RawFile(R"({"a":{"dtype":"U8","shape":[4294967296,4294967296,0],"data_offsets":[0,0]}})",
+                      "")),
+      StatusIs(StatusCode::kDataLoss, HasSubstr("needs more bytes")));
+  EXPECT_THAT(OpenRaw(RawFile(R"({"a":{"dtype":"U8","shape":[100000],"data_offsets":[0,0]}})",
+                              "")),
+              StatusIs(StatusCode::kDataLoss, HasSubstr("needs more bytes")));
+  ASSERT_OK(OpenRaw(RawFile(R"({"a":{"dtype":"U8","shape":[100000,0],"data_offsets":[0,0]}})", "")));
+}
+
+TEST_F(BrokenFile, TensorNamedTwiceIsRefused) {
+  const std::string header = R"({"a":{"dtype":"U8","shape":[2],"data_offsets":[0,2]},)"
+                             R"("a":{"dtype":"U8","shape":[2],"data_offsets":[2,4]}})";
+  EXPECT_THAT(OpenRaw(RawFile(header, "abcd")),
+              StatusIs(StatusCode::kDataLoss, HasSubstr("names tensor 'a' twice")));
+}
+
 TEST_F(BrokenFile, OverlappingTensors) {
   const std::string header = R"({"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},)"
                              R"("b":{"dtype":"F32","shape":[2],"data_offsets":[4,12]}})";

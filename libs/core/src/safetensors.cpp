@@ -1,5 +1,7 @@
 #include "colon3r/core/safetensors.hpp"
 
+#include <set>
+
 #include <fcntl.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
@@ -10,6 +12,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <set>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -265,12 +268,26 @@ Result<SafetensorsFile> SafetensorsFile::Open(const std::string& path) {
   file.data_ = bytes + 8 + header_size;
 
   nlohmann::json header;
+  // JSON objects keep the last of duplicate keys: a tensor named twice would be read as one.
+  std::set<std::string> top_level_keys;
+  std::string duplicate;
   try {
-    header = nlohmann::json::parse(bytes + 8, bytes + 8 + header_size);
+    header = nlohmann::json::parse(
+        bytes + 8, bytes + 8 + header_size,
+        [&](int depth, nlohmann::json::parse_event_t event, nlohmann::json& parsed) {
+          if (depth == 1 && event == nlohmann::json::parse_event_t::key &&
+              !top_level_keys.insert(parsed.get<std::string>()).second && duplicate.empty()) {
+            duplicate = parsed.get<std::string>();
+          }
+          return true;
+        });
   } catch (const nlohmann::json::exception& e) {
     return DataLossError(path + ": header is not valid JSON: " + e.what());
   }
   if (!header.is_object()) return DataLossError(path + ": header is not a JSON object");
+  if (!duplicate.empty()) {
+    return DataLossError(path + ": header names tensor '" + duplicate + "' twice");
+  }
 
   for (auto it = header.begin(); it != header.end(); ++it) {
     const std::string& name = it.key();
@@ -316,7 +333,24 @@ Result<SafetensorsFile> SafetensorsFile::Open(const std::string& path) {
       return DataLossError(where + ": data_offsets [" + std::to_string(info.begin) + "," +
                            std::to_string(info.end) + "] end before they begin");
     }
-    const uint64_t expected = static_cast<uint64_t>(info.numel()) * DTypeSize(info.dtype);
+    // Element count and byte size without overflow: a crafted shape must not wrap around to
+    // the span it claims.
+    // An empty tensor's other dimensions must still multiply within int64 (no later element
+    // count overflows); a non-empty one must fit the file.
+    const bool empty = std::find(info.shape.begin(), info.shape.end(), 0) != info.shape.end();
+    const uint64_t limit =
+        empty ? static_cast<uint64_t>(std::numeric_limits<int64_t>::max()) : file_size;
+    uint64_t expected = DTypeSize(info.dtype);
+    for (const int64_t d : info.shape) {
+      if (d == 0) continue;
+      if (__builtin_mul_overflow(expected, static_cast<uint64_t>(d), &expected) ||
+          expected > limit) {
+        return DataLossError(where + ": shape " + ShapeString(info.shape) + " of " +
+                             DTypeName(info.dtype) + " needs more bytes than the file's " +
+                             std::to_string(file_size));
+      }
+    }
+    if (empty) expected = 0;
     if (info.end - info.begin != expected) {
       return DataLossError(where + ": data_offsets span " + std::to_string(info.end - info.begin) +
                            " bytes but " + DTypeName(info.dtype) + " " + ShapeString(info.shape) +
