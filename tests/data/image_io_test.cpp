@@ -347,5 +347,54 @@ TEST(ImageIo, UnsupportedTypesAndExtensionsAreRejectedWithoutTouchingTheFile) {
               StatusIs(StatusCode::kInvalidArgument, HasSubstr("empty image")));
 }
 
+// A few header bytes must not make a decoder allocate gigabytes: a real small file of each
+// format with its declared size patched to 60000 x 60000 (3.6 G pixels) is refused by name
+// before any allocation.
+void PutBigEndian32(std::string& bytes, size_t at, uint32_t v) {
+  for (int i = 0; i < 4; ++i) bytes[at + i] = static_cast<char>((v >> (24 - 8 * i)) & 0xff);
+}
+
+TEST(ImageIo, DeclaredSizesBeyondTheLimitAreRefusedBeforeAllocating) {
+  const cv::Mat small(4, 4, CV_8UC3, cv::Scalar(10, 20, 30));
+  // PNG: IHDR data (width, height) at bytes 16..23, its CRC at 29..32 over bytes 12..28.
+  ASSERT_OK_AND_ASSIGN(std::string png, EncodeImage(small, ImageFormat::kPng, "x.png"));
+  PutBigEndian32(png, 16, 60000);
+  PutBigEndian32(png, 20, 60000);
+  PutBigEndian32(png, 29,
+                 static_cast<uint32_t>(crc32(0, reinterpret_cast<const Bytef*>(png.data() + 12), 17)));
+  EXPECT_THAT(DecodeImage(png, "huge.png").status(),
+              StatusIs(StatusCode::kInvalidArgument,
+                       AllOf(HasSubstr("huge.png"), HasSubstr("60000 x 60000"),
+                             HasSubstr("kMaxImagePixels"))));
+  // JPEG: the SOF0 segment (FF C0, length, precision) holds height then width.
+  ASSERT_OK_AND_ASSIGN(std::string jpg, EncodeImage(small, ImageFormat::kJpeg, "x.jpg"));
+  const size_t sof = jpg.find("\xff\xc0");
+  ASSERT_NE(sof, std::string::npos);
+  jpg[sof + 5] = jpg[sof + 7] = static_cast<char>(0xea);  // 0xea60 = 60000
+  jpg[sof + 6] = jpg[sof + 8] = static_cast<char>(0x60);
+  EXPECT_THAT(DecodeImage(jpg, "huge.jpg").status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("JPEG declares 60000 x 60000")));
+  // TIFF (little-endian): the ImageWidth / ImageLength entries (tags 256 / 257, count 1).
+  ASSERT_OK_AND_ASSIGN(std::string tif, EncodeImage(small, ImageFormat::kTiff, "x.tif"));
+  ASSERT_EQ(tif.substr(0, 2), "II");
+  int patched = 0;
+  for (const uint16_t tag : {uint16_t{256}, uint16_t{257}}) {
+    for (size_t i = 8; i + 12 <= tif.size(); i += 2) {
+      if (static_cast<uint8_t>(tif[i]) == (tag & 0xff) && static_cast<uint8_t>(tif[i + 1]) == 1 &&
+          (tif[i + 2] == 3 || tif[i + 2] == 4) && tif[i + 3] == 0 && tif[i + 4] == 1 &&
+          tif[i + 5] == 0 && tif[i + 6] == 0 && tif[i + 7] == 0) {
+        tif[i + 8] = static_cast<char>(0x60);
+        tif[i + 9] = static_cast<char>(0xea);
+        ++patched;
+        break;
+      }
+    }
+  }
+  ASSERT_EQ(patched, 2);
+  EXPECT_THAT(DecodeImage(tif, "huge.tif").status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("TIFF declares 60000 x 60000")));
+  static_assert(3840 * 2160 <= kMaxImagePixels && 3840 <= kMaxImageSide, "4K frames must read");
+}
+
 }  // namespace
 }  // namespace colon3r::data

@@ -13,6 +13,7 @@
 
 #include <algorithm>
 #include <csetjmp>
+#include <memory>
 #include <cstdarg>
 #include <cstring>
 #include <filesystem>
@@ -70,6 +71,19 @@ cv::Mat SwapRedBlue(const cv::Mat& image) {
   return out;
 }
 
+bool ImageSizeAllowed(uint64_t width, uint64_t height) {
+  return width <= static_cast<uint64_t>(kMaxImageSide) &&
+         height <= static_cast<uint64_t>(kMaxImageSide) &&
+         width * height <= static_cast<uint64_t>(kMaxImagePixels);
+}
+
+std::string ImageTooLargeMessage(const char* kind, uint64_t width, uint64_t height) {
+  return std::string(kind) + " declares " + std::to_string(width) + " x " +
+         std::to_string(height) + " pixels, beyond the limit of " +
+         std::to_string(kMaxImageSide) + " per side and " + std::to_string(kMaxImagePixels) +
+         " in all (kMaxImageSide, kMaxImagePixels: far beyond any endoscope frame)";
+}
+
 // ---------------------------------------------------------------------------------------------
 // PNG (libpng). Errors longjmp out of libpng; every object that must outlive the jump is created
 // before setjmp, and nothing with a destructor is created between setjmp and the libpng calls.
@@ -103,23 +117,39 @@ void PngWrite(png_structp png, png_bytep data, png_size_t count) {
 
 void PngFlush(png_structp) {}
 
-Result<cv::Mat> DecodePng(std::string_view bytes, const std::string& where) {
+// Everything DecodePng changes after setjmp lives behind `state` (heap, set before setjmp): a
+// non-volatile local modified between setjmp and longjmp would be indeterminate after the jump.
+struct PngDecodeState {
   PngContext context;
-  context.input = bytes;
-  png_structp png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &context, PngError, PngWarning);
-  if (png == nullptr) return InternalError(where + ": libpng cannot create a reader");
-  png_infop info = png_create_info_struct(png);
+  png_structp png = nullptr;
+  png_infop info = nullptr;
   cv::Mat image;
   std::vector<png_bytep> rows;
-  if (info == nullptr || setjmp(png_jmpbuf(png))) {
-    png_destroy_read_struct(&png, info != nullptr ? &info : nullptr, nullptr);
+  std::string too_large;  // set when the declared size is beyond kMaxImagePixels
+};
+
+Result<cv::Mat> DecodePng(std::string_view bytes, const std::string& where) {
+  const std::unique_ptr<PngDecodeState> state = std::make_unique<PngDecodeState>();
+  state->context.input = bytes;
+  state->png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &state->context, PngError, PngWarning);
+  if (state->png == nullptr) return InternalError(where + ": libpng cannot create a reader");
+  state->info = png_create_info_struct(state->png);
+  if (state->info == nullptr || setjmp(png_jmpbuf(state->png))) {
+    png_destroy_read_struct(&state->png, state->info != nullptr ? &state->info : nullptr, nullptr);
+    if (!state->too_large.empty()) return InvalidArgumentError(where + ": " + state->too_large);
     return DataLossError(where + ": cannot decode PNG: " +
-                         (context.message.empty() ? "out of memory" : context.message));
+                         (state->context.message.empty() ? "out of memory" : state->context.message));
   }
-  png_set_read_fn(png, &context, PngRead);
+  png_structp png = state->png;
+  png_infop info = state->info;
+  png_set_read_fn(png, &state->context, PngRead);
   png_read_info(png, info);
   const png_uint_32 width = png_get_image_width(png, info);
   const png_uint_32 height = png_get_image_height(png, info);
+  if (!ImageSizeAllowed(width, height)) {
+    state->too_large = ImageTooLargeMessage("PNG", width, height);
+    png_error(png, "image too large");
+  }
   const int color_type = png_get_color_type(png, info);
   const int bit_depth = png_get_bit_depth(png, info);
   if (color_type == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(png);
@@ -136,13 +166,16 @@ Result<cv::Mat> DecodePng(std::string_view bytes, const std::string& where) {
   png_read_update_info(png, info);
   const int channels = png_get_channels(png, info);
   const int depth = png_get_bit_depth(png, info) == 16 ? CV_16U : CV_8U;
-  image.create(static_cast<int>(height), static_cast<int>(width), CV_MAKETYPE(depth, channels));
-  rows.resize(height);
-  for (png_uint_32 r = 0; r < height; ++r) rows[r] = image.ptr<png_byte>(static_cast<int>(r));
-  png_read_image(png, rows.data());
+  state->image.create(static_cast<int>(height), static_cast<int>(width),
+                      CV_MAKETYPE(depth, channels));
+  state->rows.resize(height);
+  for (png_uint_32 r = 0; r < height; ++r) {
+    state->rows[r] = state->image.ptr<png_byte>(static_cast<int>(r));
+  }
+  png_read_image(png, state->rows.data());
   png_read_end(png, nullptr);
-  png_destroy_read_struct(&png, &info, nullptr);
-  return image;
+  png_destroy_read_struct(&state->png, &state->info, nullptr);
+  return state->image;
 }
 
 Result<std::string> EncodePng(const cv::Mat& input, const std::string& where,
@@ -210,42 +243,55 @@ void JpegEmitMessage(j_common_ptr cinfo, int level) {
   if (level < 0 && cinfo->err->msg_code == JWRN_JPEG_EOF) error->truncated = true;
 }
 
-Result<cv::Mat> DecodeJpeg(std::string_view bytes, const std::string& where) {
+// As for PNG: what DecodeJpeg changes after setjmp (the decompressor, the image) is on the heap.
+struct JpegDecodeState {
   jpeg_decompress_struct cinfo;
   JpegError error;
-  cinfo.err = jpeg_std_error(&error.manager);
-  error.manager.error_exit = JpegErrorExit;
-  error.manager.emit_message = JpegEmitMessage;
   cv::Mat image;
-  if (setjmp(error.jump)) {
-    jpeg_destroy_decompress(&cinfo);
-    return DataLossError(where + ": cannot decode JPEG: " + error.message);
+};
+
+Result<cv::Mat> DecodeJpeg(std::string_view bytes, const std::string& where) {
+  const std::unique_ptr<JpegDecodeState> state = std::make_unique<JpegDecodeState>();
+  jpeg_decompress_struct* cinfo = &state->cinfo;
+  JpegError* error = &state->error;
+  cinfo->err = jpeg_std_error(&error->manager);
+  error->manager.error_exit = JpegErrorExit;
+  error->manager.emit_message = JpegEmitMessage;
+  if (setjmp(error->jump)) {
+    jpeg_destroy_decompress(cinfo);
+    return DataLossError(where + ": cannot decode JPEG: " + error->message);
   }
-  jpeg_create_decompress(&cinfo);
-  jpeg_mem_src(&cinfo, reinterpret_cast<const unsigned char*>(bytes.data()),
+  jpeg_create_decompress(cinfo);
+  jpeg_mem_src(cinfo, reinterpret_cast<const unsigned char*>(bytes.data()),
                static_cast<unsigned long>(bytes.size()));
-  jpeg_read_header(&cinfo, TRUE);
-  if (cinfo.num_components == 1) {
-    cinfo.out_color_space = JCS_GRAYSCALE;
-  } else if (cinfo.jpeg_color_space == JCS_YCbCr || cinfo.jpeg_color_space == JCS_RGB) {
-    cinfo.out_color_space = JCS_EXT_BGR;
+  jpeg_read_header(cinfo, TRUE);
+  if (!ImageSizeAllowed(cinfo->image_width, cinfo->image_height)) {
+    const std::string message =
+        ImageTooLargeMessage("JPEG", cinfo->image_width, cinfo->image_height);
+    jpeg_destroy_decompress(cinfo);
+    return InvalidArgumentError(where + ": " + message);
+  }
+  if (cinfo->num_components == 1) {
+    cinfo->out_color_space = JCS_GRAYSCALE;
+  } else if (cinfo->jpeg_color_space == JCS_YCbCr || cinfo->jpeg_color_space == JCS_RGB) {
+    cinfo->out_color_space = JCS_EXT_BGR;
   } else {
-    jpeg_destroy_decompress(&cinfo);
-    return InvalidArgumentError(where + ": JPEG colour space " +
-                                std::to_string(static_cast<int>(cinfo.jpeg_color_space)) +
+    const int space = static_cast<int>(cinfo->jpeg_color_space);
+    jpeg_destroy_decompress(cinfo);
+    return InvalidArgumentError(where + ": JPEG colour space " + std::to_string(space) +
                                 " (CMYK / YCCK) is not supported; expected grey or colour");
   }
-  jpeg_start_decompress(&cinfo);
-  image.create(static_cast<int>(cinfo.output_height), static_cast<int>(cinfo.output_width),
-               CV_8UC(cinfo.output_components));
-  while (cinfo.output_scanline < cinfo.output_height) {
-    JSAMPROW row = image.ptr<JSAMPLE>(static_cast<int>(cinfo.output_scanline));
-    jpeg_read_scanlines(&cinfo, &row, 1);
+  jpeg_start_decompress(cinfo);
+  state->image.create(static_cast<int>(cinfo->output_height),
+                      static_cast<int>(cinfo->output_width), CV_8UC(cinfo->output_components));
+  while (cinfo->output_scanline < cinfo->output_height) {
+    JSAMPROW row = state->image.ptr<JSAMPLE>(static_cast<int>(cinfo->output_scanline));
+    jpeg_read_scanlines(cinfo, &row, 1);
   }
-  jpeg_finish_decompress(&cinfo);
-  jpeg_destroy_decompress(&cinfo);
-  if (error.truncated) return DataLossError(where + ": cannot decode JPEG: the data ends early");
-  return image;
+  jpeg_finish_decompress(cinfo);
+  jpeg_destroy_decompress(cinfo);
+  if (error->truncated) return DataLossError(where + ": cannot decode JPEG: the data ends early");
+  return state->image;
 }
 
 Result<std::string> EncodeJpeg(const cv::Mat& image, const std::string& where,
@@ -384,6 +430,9 @@ Result<cv::Mat> DecodeTiff(std::string_view bytes, const std::string& where) {
   if (TIFFGetField(tiff, TIFFTAG_IMAGEWIDTH, &width) != 1 ||
       TIFFGetField(tiff, TIFFTAG_IMAGELENGTH, &height) != 1 || width == 0 || height == 0) {
     return fail("no image size");
+  }
+  if (!ImageSizeAllowed(width, height)) {
+    return InvalidArgumentError(where + ": " + ImageTooLargeMessage("TIFF", width, height));
   }
   TIFFGetFieldDefaulted(tiff, TIFFTAG_BITSPERSAMPLE, &bits);
   TIFFGetFieldDefaulted(tiff, TIFFTAG_SAMPLESPERPIXEL, &samples);

@@ -17,12 +17,19 @@
 
 #include <opencv2/core.hpp>
 
+#include <cstdint>
 #include <string>
 #include <string_view>
 
 #include "colon3r/core/status.hpp"
 
 namespace colon3r::data {
+
+// Decoders refuse an image that declares more than this per side or in all (InvalidArgument
+// naming the file and the size) before allocating it: a few crafted header bytes must not make
+// a reader allocate gigabytes. Endoscope frames are at most 4K (3840 x 2160, 8.3 M pixels).
+inline constexpr int64_t kMaxImageSide = 16384;
+inline constexpr int64_t kMaxImagePixels = 64 * 1024 * 1024;
 
 enum class ImageFormat { kPng, kTiff, kJpeg };
 
