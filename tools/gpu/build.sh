@@ -46,6 +46,8 @@ fi
 # BLAS / LAPACK (needed by libopencv_core) live in alternatives folders when unpacked by hand.
 export LD_LIBRARY_PATH=$LIBDIR:$LIBDIR/blas:$LIBDIR/lapack${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
 export PATH=$ROOT/usr/bin:$PATH
+# Debian's multiarch headers (dds/features.h of cyclonedds-dev) are not under usr/include.
+export CPATH=$ROOT/usr/include/x86_64-linux-gnu${CPATH:+:$CPATH}
 
 PREFIX="$ROOT/usr"
 if ! command -v protoc >/dev/null || ! [ -f /usr/include/google/protobuf/message.h ]; then
