@@ -126,6 +126,11 @@ TEST_F(ServicesTest, ForeignAndMalformedMessagesAreRejectedNamingTopicAndField) 
          std::chrono::steady_clock::now() - t0 < std::chrono::seconds(120)) {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
+  // The intruder's writers must be matched by the services' readers first: a sample written
+  // before discovery completes is never delivered (volatile), and under load discovery can take
+  // longer than the three writes below.
+  ASSERT_TRUE(windows->WaitForReaders(1, std::chrono::seconds(30)).ok());
+  ASSERT_TRUE(maps->WaitForReaders(1, std::chrono::seconds(30)).ok());
   for (int update = 3; update <= 5; ++update) {
     transport::WindowMsg bad;
     bad.run_id = run_id;

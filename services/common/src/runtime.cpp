@@ -3,7 +3,9 @@
 #include <spdlog/spdlog.h>
 #include <unistd.h>
 
+#include <exception>
 #include <filesystem>
+#include <functional>
 
 #include <nlohmann/json.hpp>
 
@@ -125,7 +127,18 @@ int ServiceMain(const std::string& name, int argc, char** argv,
   }
   ServiceContext c;
   c.name = name;
-  Status status = [&]() -> Status {
+  // Nothing may throw through the service's main: an exception (LibTorch's c10::Error, bad_alloc,
+  // ...) becomes an Internal status, logged and reported like any other failure.
+  auto guarded = [&](const std::function<Status()>& body) -> Status {
+    try {
+      return body();
+    } catch (const std::exception& e) {
+      return InternalError(std::string("uncaught exception: ") + e.what());
+    } catch (...) {
+      return InternalError("uncaught exception of an unknown type");
+    }
+  };
+  Status status = guarded([&]() -> Status {
     RETURN_IF_ERROR(LoadConfig(flags->Get("config"), &c.config));
     if (flags->Has("adapt-mode")) c.config.mutable_adaptation()->set_mode(flags->Get("adapt-mode"));
     if (flags->Has("pipeline-mode")) {
@@ -161,7 +174,7 @@ int ServiceMain(const std::string& name, int argc, char** argv,
                 po.domain_id, po.profile_xml_path, c.device.empty() ? c.config.run().device() : c.device,
                 getpid());
     return run(c);
-  }();
+  });
   if (!status.ok()) {
     // A configuration or input error: restarting cannot help (the supervisor gives up at once).
     const StatusCode code = status.code();
