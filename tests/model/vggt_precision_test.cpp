@@ -76,15 +76,29 @@ TEST(VggtGraph, RefusesACpuModel) {
   EXPECT_EQ(graph.status().code(), StatusCode::kFailedPrecondition);
 }
 
-class CudaPrecision : public ::testing::TestWithParam<std::tuple<int64_t, int64_t, int64_t>> {};
+// A `small` model on CUDA with fused attention, and the shape of the parameter; skipped without
+// a CUDA device.
+class CudaPrecision : public ::testing::TestWithParam<std::tuple<int64_t, int64_t, int64_t>> {
+ protected:
+  void SetUp() override {
+    if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+    std::tie(frames_, height_, width_) = GetParam();
+    ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kFlashOrEfficient).ok());
+    model_ = SmallModel(at::Device(at::kCUDA));
+  }
+
+  at::Tensor Images(int64_t frames, int64_t seed_frames) const {
+    return RandomImages(seed_frames, height_, width_, at::Device(at::kCUDA)).slice(1, 0, frames)
+        .contiguous();
+  }
+
+  int64_t frames_ = 0, height_ = 0, width_ = 0;
+  std::shared_ptr<Vggt> model_;
+};
 
 TEST_P(CudaPrecision, Bf16PathsStayWithinTheOfficialAutocastError) {
-  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
-  const auto [frames, height, width] = GetParam();
-  const at::Device cuda(at::kCUDA);
-  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kFlashOrEfficient).ok());
-  std::shared_ptr<Vggt> model = SmallModel(cuda);
-  const at::Tensor images = RandomImages(frames, height, width, cuda);
+  Vggt* model = model_.get();
+  const at::Tensor images = Images(frames_, frames_);
   c10::NoGradGuard no_grad;
 
   VggtForwardOptions options;
@@ -117,21 +131,14 @@ TEST_P(CudaPrecision, Bf16PathsStayWithinTheOfficialAutocastError) {
 }
 
 TEST_P(CudaPrecision, GraphReplayEqualsEagerAndFollowsNewInputs) {
-  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
-  const auto [frames, height, width] = GetParam();
-  const at::Device cuda(at::kCUDA);
-  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kFlashOrEfficient).ok());
-  std::shared_ptr<Vggt> model = SmallModel(cuda);
   c10::NoGradGuard no_grad;
   VggtForwardOptions options;
-  ASSERT_TRUE(model->SetInferencePrecision(InferencePrecision::kBf16, &options).ok());
-  auto graph = VggtGraph::Capture(model, {1, frames, 3, height, width}, options);
+  ASSERT_TRUE(model_->SetInferencePrecision(InferencePrecision::kBf16, &options).ok());
+  auto graph = VggtGraph::Capture(model_, {1, frames_, 3, height_, width_}, options);
   ASSERT_TRUE(graph.ok()) << graph.status().message();
   for (int64_t round = 0; round < 2; ++round) {
-    const at::Tensor images = RandomImages(frames + round * 17, height, width, cuda)
-                                  .slice(1, 0, frames)
-                                  .contiguous();
-    auto eager = model->Forward(images, options);
+    const at::Tensor images = Images(frames_, frames_ + round * 17);
+    auto eager = model_->Forward(images, options);
     ASSERT_TRUE(eager.ok());
     auto replayed = (*graph)->Run(images);
     ASSERT_TRUE(replayed.ok()) << replayed.status().message();
@@ -139,7 +146,7 @@ TEST_P(CudaPrecision, GraphReplayEqualsEagerAndFollowsNewInputs) {
     EXPECT_LE(MaxRelativeError(replayed->world_points, eager->world_points), 1e-5);
     EXPECT_LE(MaxRelativeError(replayed->pose_enc, eager->pose_enc), 1e-5);
   }
-  const auto wrong = (*graph)->Run(RandomImages(frames + 1, height, width, cuda));
+  const auto wrong = (*graph)->Run(Images(frames_ + 1, frames_ + 1));
   EXPECT_EQ(wrong.status().code(), StatusCode::kInvalidArgument);
 }
 

@@ -17,7 +17,6 @@
 #include <functional>
 #include <map>
 #include <memory>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -27,6 +26,7 @@
 #include "colon3r/model/vggt_config.hpp"
 #include "colon3r/model/vggt_graph.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
+#include "bench_util.hpp"
 #include "commands.hpp"
 
 namespace colon3r::cli {
@@ -36,9 +36,7 @@ using model::InferencePrecision;
 
 Result<std::vector<int64_t>> ParseFrames(const std::string& text) {
   std::vector<int64_t> out;
-  std::stringstream in(text);
-  std::string item;
-  while (std::getline(in, item, ',')) {
+  for (const std::string& item : SplitCommas(text)) {
     char* end = nullptr;
     const long long v = std::strtoll(item.c_str(), &end, 10);
     if (item.empty() || *end != '\0' || v < 1) {
@@ -54,9 +52,7 @@ Result<std::vector<int64_t>> ParseFrames(const std::string& text) {
 // bf16-heads), each once.
 Result<std::vector<InferencePrecision>> ParsePrecisions(const std::string& text) {
   std::vector<InferencePrecision> out;
-  std::stringstream in(text);
-  std::string item;
-  while (std::getline(in, item, ',')) {
+  for (const std::string& item : SplitCommas(text)) {
     auto p = model::ParseInferencePrecision(item);
     if (!p.ok()) return InvalidArgumentError("--precision '" + text + "': " + p.status().message());
     if (std::find(out.begin(), out.end(), *p) == out.end()) out.push_back(*p);
@@ -66,12 +62,14 @@ Result<std::vector<InferencePrecision>> ParsePrecisions(const std::string& text)
   return out;
 }
 
-double Percentile(std::vector<double> v, double q) {
-  std::sort(v.begin(), v.end());
-  const double pos = q * (v.size() - 1);
-  const size_t lo = static_cast<size_t>(pos);
-  const size_t hi = std::min(lo + 1, v.size() - 1);
-  return v[lo] + (pos - lo) * (v[hi] - v[lo]);
+Result<std::vector<AttentionBackend>> ParseBackends(const std::string& text) {
+  std::vector<AttentionBackend> out;
+  for (const std::string& item : SplitCommas(text)) {
+    ASSIGN_OR_RETURN(const AttentionBackend b, ParseAttentionBackend(item));
+    out.push_back(b);
+  }
+  if (out.empty()) return InvalidArgumentError("--attention: empty");
+  return out;
 }
 
 // The outputs the check compares, on the CPU in float64.
@@ -122,57 +120,150 @@ Result<Timing> TimeRuns(long long warmup, long long iters, const std::function<S
                 CudaPeakReservedBytes() / gib};
 }
 
-Status RunBenchPredict(const Flags& flags) {
-  auto log = GetLogger("bench");
-  ASSIGN_OR_RETURN(const model::VggtConfig config,
-                   model::VggtConfig::FromPreset(flags.Get("config")));
-  ASSIGN_OR_RETURN(const std::vector<int64_t> frame_counts, ParseFrames(flags.Get("frames")));
-  ASSIGN_OR_RETURN(const std::vector<InferencePrecision> precisions,
-                   ParsePrecisions(flags.Get("precision")));
-  ASSIGN_OR_RETURN(const long long size, flags.GetInt("size"));
-  ASSIGN_OR_RETURN(const long long iters, flags.GetInt("iters"));
-  ASSIGN_OR_RETURN(const long long warmup, flags.GetInt("warmup"));
-  const bool graphs = flags.GetSwitch("graph");
+// What the flags ask for, validated.
+struct Plan {
+  std::string preset;
+  model::VggtConfig config;
+  std::vector<int64_t> frames;
+  std::vector<InferencePrecision> precisions;
+  // Fused attention on CUDA (by default flash for bf16 where it applies, else memory-efficient;
+  // never the silent math fallback); the reference kernel on the CPU.
+  std::vector<AttentionBackend> backends;
+  long long size = 0, iters = 0, warmup = 0;
+  bool cuda = false, graphs = false, heads = true;
+};
+
+Result<Plan> PlanOf(const Flags& flags) {
+  Plan plan;
+  plan.preset = flags.Get("config");
+  ASSIGN_OR_RETURN(plan.config, model::VggtConfig::FromPreset(plan.preset));
+  ASSIGN_OR_RETURN(plan.frames, ParseFrames(flags.Get("frames")));
+  ASSIGN_OR_RETURN(plan.precisions, ParsePrecisions(flags.Get("precision")));
+  ASSIGN_OR_RETURN(plan.size, flags.GetInt("size"));
+  ASSIGN_OR_RETURN(plan.iters, flags.GetInt("iters"));
+  ASSIGN_OR_RETURN(plan.warmup, flags.GetInt("warmup"));
+  plan.graphs = flags.GetSwitch("graph");
   const std::string parts = flags.Get("parts");
   if (parts != "all" && parts != "aggregator") {
     return InvalidArgumentError("--parts '" + parts + "': expected all or aggregator");
   }
-  if (size < config.patch_size || size % config.patch_size != 0) {
-    return InvalidArgumentError("--size " + std::to_string(size) + ": must be a multiple of " +
-                                std::to_string(config.patch_size));
+  plan.heads = parts == "all";
+  const int64_t patch = plan.config.patch_size;
+  if (plan.size < patch || plan.size % patch != 0) {
+    return InvalidArgumentError("--size " + std::to_string(plan.size) +
+                                ": must be a multiple of " + std::to_string(patch));
   }
-  if (iters < 1 || warmup < 0) return InvalidArgumentError("--iters must be >= 1, --warmup >= 0");
-  const std::string device_name = flags.Get("device");
-  if (device_name != "cpu" && device_name != "cuda") {
-    return InvalidArgumentError("--device '" + device_name + "': expected cpu or cuda");
+  if (plan.iters < 1 || plan.warmup < 0) {
+    return InvalidArgumentError("--iters must be >= 1, --warmup >= 0");
   }
-  const bool cuda = device_name == "cuda";
-  if (cuda && !CudaAvailable()) {
+  const std::string device = flags.Get("device");
+  if (device != "cpu" && device != "cuda") {
+    return InvalidArgumentError("--device '" + device + "': expected cpu or cuda");
+  }
+  plan.cuda = device == "cuda";
+  if (plan.cuda && !CudaAvailable()) {
     return UnavailableError("--device cuda: this build or machine has no CUDA device");
   }
-  if (!cuda && (precisions.size() != 1 || precisions[0] != InferencePrecision::kFloat32 || graphs)) {
+  if (!plan.cuda && (plan.precisions.size() != 1 ||
+                     plan.precisions[0] != InferencePrecision::kFloat32 || plan.graphs)) {
     return InvalidArgumentError("--device cpu: only --precision f32, without --graph");
   }
-  // Fused attention on CUDA (by default flash for bf16 where it applies, else memory-efficient;
-  // never the silent math fallback); the reference kernel on the CPU.
-  std::vector<AttentionBackend> backends;
-  {
-    std::stringstream in(cuda ? flags.Get("attention") : std::string("math"));
-    std::string item;
-    while (std::getline(in, item, ',')) {
-      ASSIGN_OR_RETURN(const AttentionBackend b, ParseAttentionBackend(item));
-      backends.push_back(b);
-    }
-    if (backends.empty()) return InvalidArgumentError("--attention: empty");
-  }
-  const AttentionBackend reference_backend =
-      cuda ? AttentionBackend::kAll : AttentionBackend::kMath;
-  RETURN_IF_ERROR(SetAttentionBackend(reference_backend));
+  ASSIGN_OR_RETURN(plan.backends, ParseBackends(plan.cuda ? flags.Get("attention") : "math"));
+  return plan;
+}
 
-  log->info("building {} with random weights", flags.Get("config"));
-  ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> vggt, model::CreateVggt(config, 0));
+// The Markdown table and the JSON rows.
+class ResultTable {
+ public:
+  explicit ResultTable(const Plan& plan) : plan_(plan) {}
+
+  void Add(int64_t frames, InferencePrecision precision, AttentionBackend backend, bool graph,
+           const Timing& t, const Errors& e) {
+    char line[512];
+    std::snprintf(line, sizeof(line),
+                  "| %lld | %s | %s | %s | %.1f | %.1f | %.1f | %.2f | %.2f | %.2e | %.2e | %.2e "
+                  "| %.2e |\n",
+                  static_cast<long long>(frames), model::InferencePrecisionName(precision),
+                  AttentionBackendName(backend), graph ? "yes" : "no", t.median, t.p90,
+                  t.median / frames, t.alloc_gib, t.reserved_gib, e.depth, e.depth_conf,
+                  e.points, e.pose);
+    markdown_ += line;
+    GetLogger("bench")->info(
+        "frames={} precision={} attention={} graph={} median_ms={:.1f} p90_ms={:.1f} "
+        "peak_alloc_gib={:.2f} depth_rel_err={:.2e} points_rel_err={:.2e}",
+        frames, model::InferencePrecisionName(precision), AttentionBackendName(backend), graph,
+        t.median, t.p90, t.alloc_gib, e.depth, e.points);
+    rows_.push_back({{"frames", frames}, {"size", plan_.size},
+                     {"precision", model::InferencePrecisionName(precision)}, {"graph", graph},
+                     {"attention", AttentionBackendName(backend)}, {"median_ms", t.median},
+                     {"p90_ms", t.p90}, {"peak_allocated_gib", t.alloc_gib},
+                     {"peak_reserved_gib", t.reserved_gib}, {"iters", plan_.iters},
+                     {"depth_rel_err", e.depth}, {"depth_conf_rel_err", e.depth_conf},
+                     {"points_rel_err", e.points}, {"pose_max_abs_err", e.pose}});
+  }
+
+  // A combination that does not run (e.g. no kernel of this backend for the shape): said, and
+  // the table goes on.
+  void Failed(int64_t frames, InferencePrecision precision, AttentionBackend backend,
+              const std::string& message) {
+    markdown_ += "| " + std::to_string(frames) + " | " + model::InferencePrecisionName(precision) +
+                 " | " + AttentionBackendName(backend) + " | failed: " + message + " |\n";
+    GetLogger("bench")->warn("frames={} precision={} attention={} failed: {}", frames,
+                             model::InferencePrecisionName(precision),
+                             AttentionBackendName(backend), message);
+  }
+
+  std::string Markdown() const {
+    return "| frames | precision | attention | graph | median ms | p90 ms | ms / frame | peak "
+           "alloc GiB | peak reserved GiB | depth rel err | conf rel err | points rel err | pose "
+           "max err |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" +
+           markdown_;
+  }
+  const nlohmann::json& rows() const { return rows_; }
+
+ private:
+  const Plan& plan_;
+  std::string markdown_;
+  nlohmann::json rows_ = nlohmann::json::array();
+};
+
+// One frame count at one precision and attention backend: eager, then (--graph, not autocast)
+// as a replayed CUDA graph; each row checked against `reference` when the heads run.
+Status MeasureFrames(const Plan& plan, const std::shared_ptr<model::Vggt>& vggt,
+                     const model::VggtForwardOptions& options, InferencePrecision precision,
+                     AttentionBackend backend, const at::Tensor& images,
+                     const Reference& reference, ResultTable& table) {
+  const int64_t frames = images.size(1);
+  auto first = vggt->Forward(images, options);
+  if (!first.ok()) {
+    table.Failed(frames, precision, backend, first.status().message());
+    return OkStatus();
+  }
+  const Errors eager_err = plan.heads ? Compare(ReferenceOf(*first), reference) : Errors{};
+  ASSIGN_OR_RETURN(const Timing t, TimeRuns(plan.warmup, plan.iters, [&]() -> Status {
+                     return vggt->Forward(images, options).status();
+                   }));
+  table.Add(frames, precision, backend, false, t, eager_err);
+  if (!plan.graphs || precision == InferencePrecision::kAutocastBf16) return OkStatus();
+  CudaResetPeakMemory();
+  ASSIGN_OR_RETURN(std::unique_ptr<model::VggtGraph> graph,
+                   model::VggtGraph::Capture(vggt, images.sizes().vec(), options));
+  ASSIGN_OR_RETURN(const model::VggtOutput replayed, graph->Run(images));
+  const Errors graph_err = plan.heads ? Compare(ReferenceOf(replayed), reference) : Errors{};
+  ASSIGN_OR_RETURN(const Timing g, TimeRuns(plan.warmup, plan.iters, [&]() -> Status {
+                     return graph->Run(images).status();
+                   }));
+  table.Add(frames, precision, backend, true, g, graph_err);
+  return OkStatus();
+}
+
+Status RunBenchPredict(const Flags& flags) {
+  ASSIGN_OR_RETURN(const Plan plan, PlanOf(flags));
+  RETURN_IF_ERROR(SetAttentionBackend(plan.cuda ? AttentionBackend::kAll : AttentionBackend::kMath));
+  GetLogger("bench")->info("building {} with random weights", plan.preset);
+  ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> vggt, model::CreateVggt(plan.config, 0));
   vggt->eval();
-  const at::Device device = cuda ? at::Device(at::kCUDA) : at::Device(at::kCPU);
+  const at::Device device = plan.cuda ? at::Device(at::kCUDA) : at::Device(at::kCPU);
   vggt->to(device);
   c10::NoGradGuard no_grad;
 
@@ -180,94 +271,39 @@ Status RunBenchPredict(const Flags& flags) {
   std::map<int64_t, at::Tensor> inputs;
   std::map<int64_t, Reference> references;
   at::Generator generator = at::detail::createCPUGenerator(1234);
-  for (const int64_t frames : frame_counts) {
-    inputs[frames] = at::rand({1, frames, 3, size, size}, generator, at::kFloat).to(device);
+  for (const int64_t frames : plan.frames) {
+    inputs[frames] =
+        at::rand({1, frames, 3, plan.size, plan.size}, generator, at::kFloat).to(device);
     ASSIGN_OR_RETURN(const model::VggtOutput out, vggt->Forward(inputs[frames], {}));
     references[frames] = ReferenceOf(out);
   }
-
-  nlohmann::json rows = nlohmann::json::array();
-  std::string table =
-      "| frames | precision | attention | graph | median ms | p90 ms | ms / frame | peak alloc GiB "
-      "| peak reserved GiB | depth rel err | conf rel err | points rel err | pose max err |\n"
-      "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
-  AttentionBackend backend = reference_backend;
-  auto add_row = [&](int64_t frames, InferencePrecision precision, bool graph, const Timing& t,
-                     const Errors& e) {
-    char line[512];
-    std::snprintf(line, sizeof(line),
-                  "| %lld | %s | %s | %s | %.1f | %.1f | %.1f | %.2f | %.2f | %.2e | %.2e | %.2e "
-                  "| %.2e |\n",
-                  static_cast<long long>(frames), model::InferencePrecisionName(precision),
-                  AttentionBackendName(backend), graph ? "yes" : "no", t.median, t.p90, t.median / frames, t.alloc_gib,
-                  t.reserved_gib, e.depth, e.depth_conf, e.points, e.pose);
-    table += line;
-    log->info("frames={} precision={} graph={} median_ms={:.1f} p90_ms={:.1f} "
-              "peak_alloc_gib={:.2f} depth_rel_err={:.2e} points_rel_err={:.2e}",
-              frames, model::InferencePrecisionName(precision), graph, t.median, t.p90,
-              t.alloc_gib, e.depth, e.points);
-    rows.push_back({{"frames", frames}, {"size", size},
-                    {"precision", model::InferencePrecisionName(precision)}, {"graph", graph},
-                    {"attention", AttentionBackendName(backend)}, {"median_ms", t.median},
-                    {"p90_ms", t.p90}, {"peak_allocated_gib", t.alloc_gib},
-                    {"peak_reserved_gib", t.reserved_gib}, {"iters", iters},
-                    {"depth_rel_err", e.depth}, {"depth_conf_rel_err", e.depth_conf},
-                    {"points_rel_err", e.points}, {"pose_max_abs_err", e.pose}});
-  };
-
-  for (const InferencePrecision precision : precisions) {
+  ResultTable table(plan);
+  for (const InferencePrecision precision : plan.precisions) {
     model::VggtForwardOptions options;
     RETURN_IF_ERROR(vggt->SetInferencePrecision(precision, &options));
-    if (parts == "aggregator") options.camera = options.depth = options.points = false;
-    for (const AttentionBackend b : backends) {
+    if (!plan.heads) options.camera = options.depth = options.points = false;
+    for (const AttentionBackend backend : plan.backends) {
       // cuDNN and flash attention have no float32 kernels.
       if (precision == InferencePrecision::kFloat32 &&
-          (b == AttentionBackend::kCudnn || b == AttentionBackend::kFlash)) {
+          (backend == AttentionBackend::kCudnn || backend == AttentionBackend::kFlash)) {
         continue;
       }
-      backend = b;
       RETURN_IF_ERROR(SetAttentionBackend(backend));
-      for (const int64_t frames : frame_counts) {
-        const at::Tensor& images = inputs[frames];
-        auto first = vggt->Forward(images, options);
-        if (!first.ok()) {  // e.g. no kernel of this backend for the shape: say so, go on
-          table += "| " + std::to_string(frames) + " | " +
-                   model::InferencePrecisionName(precision) + " | " + AttentionBackendName(b) +
-                   " | failed: " + first.status().message() + " |\n";
-          log->warn("frames={} precision={} attention={} failed: {}", frames,
-                    model::InferencePrecisionName(precision), AttentionBackendName(b),
-                    first.status().message());
-          continue;
-        }
-        const model::VggtOutput eager = std::move(*first);
-        const Errors eager_err =
-            parts == "all" ? Compare(ReferenceOf(eager), references[frames]) : Errors{};
-        ASSIGN_OR_RETURN(const Timing t, TimeRuns(warmup, iters, [&]() -> Status {
-                           return vggt->Forward(images, options).status();
-                         }));
-        add_row(frames, precision, false, t, eager_err);
-        if (!graphs || precision == InferencePrecision::kAutocastBf16) continue;
-        CudaResetPeakMemory();
-        ASSIGN_OR_RETURN(std::unique_ptr<model::VggtGraph> graph,
-                         model::VggtGraph::Capture(vggt, images.sizes().vec(), options));
-        ASSIGN_OR_RETURN(const model::VggtOutput replayed, graph->Run(images));
-        const Errors graph_err =
-            parts == "all" ? Compare(ReferenceOf(replayed), references[frames]) : Errors{};
-        ASSIGN_OR_RETURN(const Timing g, TimeRuns(warmup, iters, [&]() -> Status {
-                           return graph->Run(images).status();
-                         }));
-        add_row(frames, precision, true, g, graph_err);
+      for (const int64_t frames : plan.frames) {
+        RETURN_IF_ERROR(MeasureFrames(plan, vggt, options, precision, backend, inputs[frames],
+                                      references[frames], table));
       }
     }
   }
-  std::printf("VGGT %s on %s (%s), LibTorch %s, %lldx%lld\n\n%s", flags.Get("config").c_str(),
-              cuda ? CudaDeviceName().c_str() : "CPU", device_name.c_str(),
-              TorchVersionString().c_str(), size, size, table.c_str());
+  const std::string device_name = plan.cuda ? CudaDeviceName() : "CPU";
+  std::printf("VGGT %s on %s, LibTorch %s, %lldx%lld\n\n%s", plan.preset.c_str(),
+              device_name.c_str(), TorchVersionString().c_str(), plan.size, plan.size,
+              table.Markdown().c_str());
   if (flags.Has("json")) {
-    const nlohmann::json doc = {{"config", flags.Get("config")},
-                                {"device", cuda ? CudaDeviceName() : "cpu"},
+    const nlohmann::json doc = {{"config", plan.preset},
+                                {"device", plan.cuda ? CudaDeviceName() : "cpu"},
                                 {"torch", TorchVersionString()},
-                                {"rows", rows}};
+                                {"rows", table.rows()}};
     RETURN_IF_ERROR(WriteFileAtomically(flags.Get("json"), doc.dump(2) + "\n"));
   }
   return OkStatus();
@@ -280,8 +316,9 @@ Command BenchPredictCommand() {
           "VGGT inference benchmark (random weights): latency, peak GPU memory and error against "
           "float32 per precision and frame count",
           "colon3r bench-predict --config vggt_1b --frames 1,8,32 --device cuda "
-          "[--precision autocast,bf16,bf16-heads] [--attention flash_or_efficient,cudnn] [--graph] [--size 518] [--iters 10] "
-          "[--warmup 3] [--json FILE]",
+          "[--precision autocast,bf16,bf16-heads] [--attention flash_or_efficient,cudnn] "
+          "[--graph] [--parts all|aggregator] [--size 518] [--iters 10] [--warmup 3] "
+          "[--json FILE]",
           {{"config", "model preset: vggt_1b, small or tiny", false, false, "vggt_1b"},
            {"frames", "comma-separated frame counts", false, false, "1,8,32"},
            {"device", "cuda or cpu", false, false, "cuda"},

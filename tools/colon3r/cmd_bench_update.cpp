@@ -30,21 +30,13 @@
 #include "colon3r/model/parameter_groups.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #include "colon3r/training/gate.hpp"
+#include "bench_util.hpp"
 #include "commands.hpp"
 
 namespace colon3r::cli {
 namespace {
 
 using Clock = std::chrono::steady_clock;
-
-double Percentile(std::vector<double> v, double q) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  const double pos = q * (v.size() - 1);
-  const size_t lo = static_cast<size_t>(pos);
-  const size_t hi = std::min(lo + 1, v.size() - 1);
-  return v[lo] + (pos - lo) * (v[hi] - v[lo]);
-}
 
 double MsSince(Clock::time_point t0) {
   CudaSynchronize();
@@ -67,15 +59,20 @@ Result<std::string> WriteRandomTheta0(const config::Colon3rConfig& config) {
   return path;
 }
 
-Status RunBenchUpdate(const Flags& flags) {
-  config::Colon3rConfig config;
-  RETURN_IF_ERROR(LoadConfig(flags.Get("config"), &config));
-  if (flags.Has("mode")) config.mutable_adaptation()->set_mode(flags.Get("mode"));
-  RETURN_IF_ERROR(InitLogging(config.logging().level()));
-  auto log = GetLogger("bench");
-  ASSIGN_OR_RETURN(const long long updates, flags.GetIntAtLeast("updates", 1));
-  ASSIGN_OR_RETURN(const long long warmup, flags.GetIntAtLeast("warmup", 0));
+// Everything one update needs, as colon3r adapt holds it. On the heap and never moved: the
+// student trainer keeps a reference to `run`.
+struct Bench {
+  adaptation::AdaptationRun run;
+  data::WindowDataset source, target;
+  std::optional<adaptation::WindowSampler> sampler;
+  std::unique_ptr<adaptation::StudentTrainer> student;
+  adaptation::Teacher teacher;
+  std::optional<training::TeacherGate> gate;
+  int64_t student_bytes = 0, resident_bytes = 0;  // GPU memory after the student, + teacher
+};
 
+Result<std::unique_ptr<Bench>> SetUp(const Flags& flags, config::Colon3rConfig& config,
+                                     int64_t total) {
   adaptation::AdaptationRunOptions run_options;
   if (flags.Has("init") && flags.GetSwitch("random-theta0")) {
     return InvalidArgumentError("bench-update: --init and --random-theta0 exclude each other");
@@ -84,88 +81,89 @@ Status RunBenchUpdate(const Flags& flags) {
   if (flags.GetSwitch("random-theta0")) {
     ASSIGN_OR_RETURN(run_options.init_weights, WriteRandomTheta0(config));
   }
-  const long long total = warmup + updates;
   config.mutable_adaptation()->set_updates(std::max<int64_t>(config.adaptation().updates(), total));
-  ASSIGN_OR_RETURN(const adaptation::AdaptationRun run,
-                   adaptation::AdaptationRun::FromConfig(config, run_options));
-  ASSIGN_OR_RETURN(const data::WindowDataset source, adaptation::LoadSourceWindows(run));
-  ASSIGN_OR_RETURN(const data::WindowDataset target, adaptation::LoadTargetWindows(run));
-  const adaptation::WindowSampler sampler(config.seed(), source.size(), target.size(),
-                                          run.source_microbatches);
+  auto b = std::make_unique<Bench>();
+  ASSIGN_OR_RETURN(b->run, adaptation::AdaptationRun::FromConfig(config, run_options));
+  ASSIGN_OR_RETURN(b->source, adaptation::LoadSourceWindows(b->run));
+  ASSIGN_OR_RETURN(b->target, adaptation::LoadTargetWindows(b->run));
+  b->sampler.emplace(config.seed(), b->source.size(), b->target.size(),
+                     b->run.source_microbatches);
   CudaResetPeakMemory();
-  ASSIGN_OR_RETURN(std::unique_ptr<adaptation::StudentTrainer> student,
-                   adaptation::StudentTrainer::Create(run));
+  ASSIGN_OR_RETURN(b->student, adaptation::StudentTrainer::Create(b->run));
   CudaSynchronize();
-  const int64_t student_bytes = CudaPeakAllocatedBytes();
-  std::shared_ptr<model::Vggt> teacher_model;
-  adaptation::TeacherState teacher;
-  if (run.traits.target) {
-    ASSIGN_OR_RETURN(teacher_model, adaptation::LoadTeacher(run));
-    teacher = adaptation::TeacherState(model::NamedTrainableParameters(*teacher_model),
-                                       run.gate.ema_momentum);
-  }
-  training::TeacherGate gate(run.gate);
+  b->student_bytes = CudaPeakAllocatedBytes();
+  ASSIGN_OR_RETURN(b->teacher, adaptation::LoadTeacherWithState(b->run));
+  b->gate.emplace(b->run.gate);
   CudaSynchronize();
-  const int64_t resident_bytes = CudaPeakAllocatedBytes();
-  log->info("bench-update mode={} init={} device={} source_windows={} target_windows={} M_s={} "
-            "updates={} warmup={}",
-            run.name, run.init, run.device.str(), source.size(), target.size(),
-            run.source_microbatches, updates, warmup);
+  b->resident_bytes = CudaPeakAllocatedBytes();
+  return b;
+}
 
-  std::vector<double> predict_ms, score_ms, step_ms, gate_ms, total_ms;
+// The milliseconds of each phase over the timed updates.
+struct Phases {
+  std::vector<double> predict, score, step, gate, total;
   int64_t step_peak = 0, usable_maps = 0;
-  const auto t_all = Clock::now();
-  for (int64_t k = 1; k <= total; ++k) {
-    const bool timed = k > warmup;
-    CudaSynchronize();
-    const auto t0 = Clock::now();
-    adaptation::StudentInputs in;
-    in.update = k;
-    in.source_indices = sampler.SourceWindows(k);
-    for (int64_t i : in.source_indices) in.source.push_back(&source.window(i));
-    adaptation::ReliabilityMap map;
-    double predict = 0, score = 0;
-    if (run.traits.target) {
-      in.target_index = sampler.Target(k);
-      in.target = &target.window(in.target_index);
-      auto t = Clock::now();
-      ASSIGN_OR_RETURN(const adaptation::TeacherPrediction prediction,
-                       adaptation::PredictTeacher(*teacher_model, *in.target, run.device, k,
-                                                  in.target_index, teacher.version(),
-                                                  teacher.weights_update(), run.forward));
-      predict = MsSince(t);
-      t = Clock::now();
-      ASSIGN_OR_RETURN(map, adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
-                                                     run.reliability, run.device));
-      score = MsSince(t);
-      if (timed && map.usable) ++usable_maps;
-      in.reliability = &map;
-    }
-    CudaResetPeakMemory();
+};
+
+// Update k, each phase timed (the device synchronised between phases); `timed` adds it to
+// `phases`.
+Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases) {
+  const adaptation::AdaptationRun& run = b.run;
+  CudaSynchronize();
+  const auto t0 = Clock::now();
+  adaptation::StudentInputs in;
+  in.update = k;
+  in.source_indices = b.sampler->SourceWindows(k);
+  for (int64_t i : in.source_indices) in.source.push_back(&b.source.window(i));
+  adaptation::ReliabilityMap map;
+  double predict = 0, score = 0;
+  if (run.traits.target) {
+    in.target_index = b.sampler->Target(k);
+    in.target = &b.target.window(in.target_index);
     auto t = Clock::now();
-    ASSIGN_OR_RETURN(const adaptation::GateStats stats, student->Step(in));
-    const double step = MsSince(t);
-    step_peak = std::max(step_peak, CudaPeakAllocatedBytes());
+    const adaptation::TeacherState& state = b.teacher.state;
+    ASSIGN_OR_RETURN(const adaptation::TeacherPrediction prediction,
+                     adaptation::PredictTeacher(*b.teacher.model, *in.target, run.device, k,
+                                                in.target_index, state.version(),
+                                                state.weights_update(), run.forward));
+    predict = MsSince(t);
     t = Clock::now();
-    if (run.traits.target) {
-      const training::GateDecision decision = gate.Decide(k, stats.s_k, stats.delta_scale);
-      RETURN_IF_ERROR(teacher.Apply(decision, student->trainable()));
-    }
-    const double gate_time = MsSince(t);
-    const double all = MsSince(t0);
-    if (timed) {
-      predict_ms.push_back(predict);
-      score_ms.push_back(score);
-      step_ms.push_back(step);
-      gate_ms.push_back(gate_time);
-      total_ms.push_back(all);
-    }
-    log->info("update={}/{} total_ms={:.1f} step_ms={:.1f} loss={:.5f}", k, total, all, step,
-              stats.loss);
+    ASSIGN_OR_RETURN(map, adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
+                                                   run.reliability, run.device));
+    score = MsSince(t);
+    in.reliability = &map;
   }
-  const double seconds = std::chrono::duration<double>(Clock::now() - t_all).count();
+  CudaResetPeakMemory();
+  auto t = Clock::now();
+  ASSIGN_OR_RETURN(const adaptation::GateStats stats, b.student->Step(in));
+  const double step = MsSince(t);
+  phases.step_peak = std::max(phases.step_peak, CudaPeakAllocatedBytes());  // warm-up too
+  t = Clock::now();
+  if (run.traits.target) {
+    const training::GateDecision decision = b.gate->Decide(k, stats.s_k, stats.delta_scale);
+    RETURN_IF_ERROR(b.teacher.state.Apply(decision, b.student->trainable()));
+  }
+  const double gate_time = MsSince(t);
+  const double all = MsSince(t0);
+  GetLogger("bench")->info("update={} total_ms={:.1f} step_ms={:.1f} loss={:.5f}", k, all, step,
+                           stats.loss);
+  if (!timed) return OkStatus();
+  phases.predict.push_back(predict);
+  phases.score.push_back(score);
+  phases.step.push_back(step);
+  phases.gate.push_back(gate_time);
+  phases.total.push_back(all);
+  if (map.usable) ++phases.usable_maps;
+  return OkStatus();
+}
+
+// The table on stdout and, with --json, the same numbers in a file.
+Status Report(const Flags& flags, const config::Colon3rConfig& config, const Bench& b,
+              const Phases& phases, long long updates, long long warmup, double seconds) {
+  const adaptation::AdaptationRun& run = b.run;
   const double gib = 1024.0 * 1024.0 * 1024.0;
-  const double median_total = Percentile(total_ms, 0.5);
+  const double median_total = Percentile(phases.total, 0.5);
+  const double rate = median_total > 0 ? 1000.0 / median_total : 0.0;
   std::printf("bench-update: %s, mode %s, %s on %s, %d px, M_s %lld + %s target, %lld timed "
               "updates after %lld warm-up (%.1f s)\n\n",
               config.model().preset().empty() ? run.init.c_str() : config.model().preset().c_str(),
@@ -181,32 +179,55 @@ Status RunBenchUpdate(const Flags& flags) {
                    {"updates", updates},
                    {"warmup", warmup},
                    {"torch", TorchVersionString()}};
-  const std::vector<std::pair<std::string, std::vector<double>*>> rows = {
-      {"teacher prediction", &predict_ms}, {"teacher reliability", &score_ms},
-      {"student step", &step_ms}, {"gate + EMA", &gate_ms}, {"update", &total_ms}};
+  const std::vector<std::pair<std::string, const std::vector<double>*>> rows = {
+      {"teacher prediction", &phases.predict}, {"teacher reliability", &phases.score},
+      {"student step", &phases.step}, {"gate + EMA", &phases.gate}, {"update", &phases.total}};
   for (const auto& [name, v] : rows) {
     const double median = Percentile(*v, 0.5), p90 = Percentile(*v, 0.9);
     std::printf("| %s | %.1f | %.1f |\n", name.c_str(), median, p90);
     j["phases"][name] = {{"median_ms", median}, {"p90_ms", p90}};
   }
+  const int64_t teacher_bytes = b.resident_bytes - b.student_bytes;
   std::printf("\n%.2f updates/s; peak GPU memory: student resident %.2f GiB, student + teacher "
               "resident %.2f GiB, during the student step %.2f GiB (teacher's own share on a "
               "second card: %.2f GiB)\n",
-              median_total > 0 ? 1000.0 / median_total : 0.0, student_bytes / gib,
-              resident_bytes / gib, step_peak / gib, (resident_bytes - student_bytes) / gib);
+              rate, b.student_bytes / gib, b.resident_bytes / gib, phases.step_peak / gib,
+              teacher_bytes / gib);
   if (run.traits.target) {
     std::printf("target terms on %lld of %lld timed updates (the others' teacher output was not "
                 "usable: the step then skips them and is faster)\n",
-                static_cast<long long>(usable_maps), updates);
+                static_cast<long long>(phases.usable_maps), updates);
   }
-  j["usable_teacher_maps"] = usable_maps;
-  j["updates_per_s"] = median_total > 0 ? 1000.0 / median_total : 0.0;
-  j["student_resident_gib"] = student_bytes / gib;
-  j["resident_gib"] = resident_bytes / gib;
-  j["student_step_peak_gib"] = step_peak / gib;
-  j["student_card_peak_gib"] = (step_peak - (resident_bytes - student_bytes)) / gib;
+  j["usable_teacher_maps"] = phases.usable_maps;
+  j["updates_per_s"] = rate;
+  j["student_resident_gib"] = b.student_bytes / gib;
+  j["resident_gib"] = b.resident_bytes / gib;
+  j["student_step_peak_gib"] = phases.step_peak / gib;
+  j["student_card_peak_gib"] = (phases.step_peak - teacher_bytes) / gib;
   if (flags.Has("json")) RETURN_IF_ERROR(WriteFileAtomically(flags.Get("json"), j.dump(2) + "\n"));
   return OkStatus();
+}
+
+Status RunBenchUpdate(const Flags& flags) {
+  config::Colon3rConfig config;
+  RETURN_IF_ERROR(LoadConfig(flags.Get("config"), &config));
+  if (flags.Has("mode")) config.mutable_adaptation()->set_mode(flags.Get("mode"));
+  RETURN_IF_ERROR(InitLogging(config.logging().level()));
+  ASSIGN_OR_RETURN(const long long updates, flags.GetIntAtLeast("updates", 1));
+  ASSIGN_OR_RETURN(const long long warmup, flags.GetIntAtLeast("warmup", 0));
+  const int64_t total = warmup + updates;
+  ASSIGN_OR_RETURN(std::unique_ptr<Bench> bench, SetUp(flags, config, total));
+  const adaptation::AdaptationRun& run = bench->run;
+  GetLogger("bench")->info(
+      "bench-update mode={} init={} device={} source_windows={} target_windows={} M_s={} "
+      "updates={} warmup={}",
+      run.name, run.init, run.device.str(), bench->source.size(), bench->target.size(),
+      run.source_microbatches, updates, warmup);
+  Phases phases;
+  const auto t_all = Clock::now();
+  for (int64_t k = 1; k <= total; ++k) RETURN_IF_ERROR(TimeUpdate(*bench, k, k > warmup, phases));
+  const double seconds = std::chrono::duration<double>(Clock::now() - t_all).count();
+  return Report(flags, config, *bench, phases, updates, warmup, seconds);
 }
 
 }  // namespace

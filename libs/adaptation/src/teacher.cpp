@@ -102,4 +102,12 @@ model::NamedTensors CloneTensors(const model::NamedTensors& tensors) {
   return out;
 }
 
+Result<Teacher> LoadTeacherWithState(const AdaptationRun& run) {
+  Teacher teacher;
+  if (!run.traits.target) return teacher;
+  ASSIGN_OR_RETURN(teacher.model, LoadTeacher(run));
+  teacher.state = TeacherState(model::NamedTrainableParameters(*teacher.model), run.gate.ema_momentum);
+  return teacher;
+}
+
 }  // namespace colon3r::adaptation

@@ -227,6 +227,130 @@ Result<TensorView> SafetensorsFile::Get(const std::string& name) const {
   return TensorView{&info, data_ + info.begin};
 }
 
+namespace {
+
+// The header's JSON object. JSON objects keep the last of duplicate keys, so a tensor named twice
+// would be read as one: DataLoss, like invalid JSON or a non-object.
+Result<nlohmann::json> ParseHeader(const uint8_t* begin, uint64_t size, const std::string& path) {
+  nlohmann::json header;
+  std::set<std::string> top_level_keys;
+  std::string duplicate;
+  try {
+    header = nlohmann::json::parse(
+        begin, begin + size,
+        [&](int depth, nlohmann::json::parse_event_t event, nlohmann::json& parsed) {
+          if (depth == 1 && event == nlohmann::json::parse_event_t::key &&
+              !top_level_keys.insert(parsed.get<std::string>()).second && duplicate.empty()) {
+            duplicate = parsed.get<std::string>();
+          }
+          return true;
+        });
+  } catch (const nlohmann::json::exception& e) {
+    return DataLossError(path + ": header is not valid JSON: " + e.what());
+  }
+  if (!header.is_object()) return DataLossError(path + ": header is not a JSON object");
+  if (!duplicate.empty()) {
+    return DataLossError(path + ": header names tensor '" + duplicate + "' twice");
+  }
+  return header;
+}
+
+// The byte size of `info`'s dtype x shape, without overflow: a crafted shape must not wrap around
+// to the span it claims.
+Result<uint64_t> TensorBytes(const TensorInfo& info, uint64_t file_size, const std::string& where) {
+  // An empty tensor's other dimensions must still multiply within int64 (no later element
+  // count overflows); a non-empty one must fit the file.
+  const bool empty = std::find(info.shape.begin(), info.shape.end(), 0) != info.shape.end();
+  const uint64_t limit =
+      empty ? static_cast<uint64_t>(std::numeric_limits<int64_t>::max()) : file_size;
+  uint64_t expected = DTypeSize(info.dtype);
+  for (const int64_t d : info.shape) {
+    if (d == 0) continue;
+    if (__builtin_mul_overflow(expected, static_cast<uint64_t>(d), &expected) ||
+        expected > limit) {
+      return DataLossError(where + ": shape " + ShapeString(info.shape) + " of " +
+                           DTypeName(info.dtype) + " needs more bytes than the file's " +
+                           std::to_string(file_size));
+    }
+  }
+  if (empty) expected = 0;
+  return expected;
+}
+
+// One tensor entry of the header, checked against the data section of `data_size` bytes.
+Result<TensorInfo> ParseTensorEntry(const std::string& name, const nlohmann::json& entry,
+                                    const std::string& path, uint64_t data_size,
+                                    uint64_t file_size) {
+  const std::string where = path + ": tensor '" + name + "'";
+  if (!entry.is_object()) return DataLossError(where + ": header entry is not an object");
+  if (!entry.contains("dtype") || !entry["dtype"].is_string()) {
+    return DataLossError(where + ": missing string field 'dtype'");
+  }
+  TensorInfo info;
+  info.name = name;
+  auto dtype = ParseDType(entry["dtype"].get<std::string>());
+  if (!dtype.ok()) return DataLossError(where + ": " + dtype.status().message());
+  info.dtype = *dtype;
+  if (!entry.contains("shape") || !entry["shape"].is_array()) {
+    return DataLossError(where + ": missing array field 'shape'");
+  }
+  for (const auto& d : entry["shape"]) {
+    if (!d.is_number_integer() || d.get<int64_t>() < 0) {
+      return DataLossError(where + ": shape " + entry["shape"].dump() +
+                           " must hold non-negative integers");
+    }
+    info.shape.push_back(d.get<int64_t>());
+  }
+  const auto& offsets = entry.contains("data_offsets") ? entry["data_offsets"] : nlohmann::json();
+  if (!offsets.is_array() || offsets.size() != 2 || !offsets[0].is_number_unsigned() ||
+      !offsets[1].is_number_unsigned()) {
+    return DataLossError(where + ": 'data_offsets' must be [begin, end] of non-negative integers");
+  }
+  info.begin = offsets[0].get<uint64_t>();
+  info.end = offsets[1].get<uint64_t>();
+  if (info.begin > info.end) {
+    return DataLossError(where + ": data_offsets [" + std::to_string(info.begin) + "," +
+                         std::to_string(info.end) + "] end before they begin");
+  }
+  ASSIGN_OR_RETURN(const uint64_t expected, TensorBytes(info, file_size, where));
+  if (info.end - info.begin != expected) {
+    return DataLossError(where + ": data_offsets span " + std::to_string(info.end - info.begin) +
+                         " bytes but " + DTypeName(info.dtype) + " " + ShapeString(info.shape) +
+                         " needs " + std::to_string(expected));
+  }
+  if (info.end > data_size) {
+    return DataLossError(where + ": truncated: its data end at byte " +
+                         std::to_string(info.end) + " of the data section, which has only " +
+                         std::to_string(data_size));
+  }
+  return info;
+}
+
+// The tensors, sorted by offset, tile the data section without gap or overlap.
+Status CheckTiling(const std::vector<TensorInfo>& tensors, const std::string& path,
+                   uint64_t data_size) {
+  uint64_t cursor = 0;
+  const TensorInfo* previous = nullptr;
+  for (const TensorInfo& t : tensors) {
+    if (t.begin != cursor) {
+      return DataLossError(path + ": tensor '" + t.name + "' begins at byte " +
+                           std::to_string(t.begin) + " but " +
+                           (previous ? "tensor '" + previous->name + "' ends" : "the data begin") +
+                           " at " + std::to_string(cursor) +
+                           (t.begin < cursor ? " (overlap)" : " (gap)"));
+    }
+    cursor = t.end;
+    previous = &t;
+  }
+  if (cursor != data_size) {
+    return DataLossError(path + ": data section has " + std::to_string(data_size) +
+                         " bytes but the tensors cover " + std::to_string(cursor));
+  }
+  return OkStatus();
+}
+
+}  // namespace
+
 Result<SafetensorsFile> SafetensorsFile::Open(const std::string& path) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) {
@@ -267,28 +391,7 @@ Result<SafetensorsFile> SafetensorsFile::Open(const std::string& path) {
   const uint64_t data_size = file_size - 8 - header_size;
   file.data_ = bytes + 8 + header_size;
 
-  nlohmann::json header;
-  // JSON objects keep the last of duplicate keys: a tensor named twice would be read as one.
-  std::set<std::string> top_level_keys;
-  std::string duplicate;
-  try {
-    header = nlohmann::json::parse(
-        bytes + 8, bytes + 8 + header_size,
-        [&](int depth, nlohmann::json::parse_event_t event, nlohmann::json& parsed) {
-          if (depth == 1 && event == nlohmann::json::parse_event_t::key &&
-              !top_level_keys.insert(parsed.get<std::string>()).second && duplicate.empty()) {
-            duplicate = parsed.get<std::string>();
-          }
-          return true;
-        });
-  } catch (const nlohmann::json::exception& e) {
-    return DataLossError(path + ": header is not valid JSON: " + e.what());
-  }
-  if (!header.is_object()) return DataLossError(path + ": header is not a JSON object");
-  if (!duplicate.empty()) {
-    return DataLossError(path + ": header names tensor '" + duplicate + "' twice");
-  }
-
+  ASSIGN_OR_RETURN(const nlohmann::json header, ParseHeader(bytes + 8, header_size, path));
   for (auto it = header.begin(); it != header.end(); ++it) {
     const std::string& name = it.key();
     const nlohmann::json& entry = it.value();
@@ -302,88 +405,14 @@ Result<SafetensorsFile> SafetensorsFile::Open(const std::string& path) {
       }
       continue;
     }
-    const std::string where = path + ": tensor '" + name + "'";
-    if (!entry.is_object()) return DataLossError(where + ": header entry is not an object");
-    if (!entry.contains("dtype") || !entry["dtype"].is_string()) {
-      return DataLossError(where + ": missing string field 'dtype'");
-    }
-    TensorInfo info;
-    info.name = name;
-    auto dtype = ParseDType(entry["dtype"].get<std::string>());
-    if (!dtype.ok()) return DataLossError(where + ": " + dtype.status().message());
-    info.dtype = *dtype;
-    if (!entry.contains("shape") || !entry["shape"].is_array()) {
-      return DataLossError(where + ": missing array field 'shape'");
-    }
-    for (const auto& d : entry["shape"]) {
-      if (!d.is_number_integer() || d.get<int64_t>() < 0) {
-        return DataLossError(where + ": shape " + entry["shape"].dump() +
-                             " must hold non-negative integers");
-      }
-      info.shape.push_back(d.get<int64_t>());
-    }
-    const auto& offsets = entry.contains("data_offsets") ? entry["data_offsets"] : nlohmann::json();
-    if (!offsets.is_array() || offsets.size() != 2 || !offsets[0].is_number_unsigned() ||
-        !offsets[1].is_number_unsigned()) {
-      return DataLossError(where + ": 'data_offsets' must be [begin, end] of non-negative integers");
-    }
-    info.begin = offsets[0].get<uint64_t>();
-    info.end = offsets[1].get<uint64_t>();
-    if (info.begin > info.end) {
-      return DataLossError(where + ": data_offsets [" + std::to_string(info.begin) + "," +
-                           std::to_string(info.end) + "] end before they begin");
-    }
-    // Element count and byte size without overflow: a crafted shape must not wrap around to
-    // the span it claims.
-    // An empty tensor's other dimensions must still multiply within int64 (no later element
-    // count overflows); a non-empty one must fit the file.
-    const bool empty = std::find(info.shape.begin(), info.shape.end(), 0) != info.shape.end();
-    const uint64_t limit =
-        empty ? static_cast<uint64_t>(std::numeric_limits<int64_t>::max()) : file_size;
-    uint64_t expected = DTypeSize(info.dtype);
-    for (const int64_t d : info.shape) {
-      if (d == 0) continue;
-      if (__builtin_mul_overflow(expected, static_cast<uint64_t>(d), &expected) ||
-          expected > limit) {
-        return DataLossError(where + ": shape " + ShapeString(info.shape) + " of " +
-                             DTypeName(info.dtype) + " needs more bytes than the file's " +
-                             std::to_string(file_size));
-      }
-    }
-    if (empty) expected = 0;
-    if (info.end - info.begin != expected) {
-      return DataLossError(where + ": data_offsets span " + std::to_string(info.end - info.begin) +
-                           " bytes but " + DTypeName(info.dtype) + " " + ShapeString(info.shape) +
-                           " needs " + std::to_string(expected));
-    }
-    if (info.end > data_size) {
-      return DataLossError(where + ": truncated: its data end at byte " +
-                           std::to_string(info.end) + " of the data section, which has only " +
-                           std::to_string(data_size));
-    }
+    ASSIGN_OR_RETURN(TensorInfo info, ParseTensorEntry(name, entry, path, data_size, file_size));
     file.tensors_.push_back(std::move(info));
   }
   std::sort(file.tensors_.begin(), file.tensors_.end(),
             [](const TensorInfo& a, const TensorInfo& b) {
               return a.begin != b.begin ? a.begin < b.begin : a.end < b.end;
             });
-  uint64_t cursor = 0;
-  const TensorInfo* previous = nullptr;
-  for (const TensorInfo& t : file.tensors_) {
-    if (t.begin != cursor) {
-      return DataLossError(path + ": tensor '" + t.name + "' begins at byte " +
-                           std::to_string(t.begin) + " but " +
-                           (previous ? "tensor '" + previous->name + "' ends" : "the data begin") +
-                           " at " + std::to_string(cursor) +
-                           (t.begin < cursor ? " (overlap)" : " (gap)"));
-    }
-    cursor = t.end;
-    previous = &t;
-  }
-  if (cursor != data_size) {
-    return DataLossError(path + ": data section has " + std::to_string(data_size) +
-                         " bytes but the tensors cover " + std::to_string(cursor));
-  }
+  RETURN_IF_ERROR(CheckTiling(file.tensors_, path, data_size));
   for (size_t i = 0; i < file.tensors_.size(); ++i) file.index_[file.tensors_[i].name] = i;
   return file;
 }

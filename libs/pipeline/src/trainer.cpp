@@ -216,13 +216,9 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
                    adaptation::StudentTrainer::Create(run));
   // The teacher: Theta_0 with the student's fresh adapters; its trainable tensors are the
   // TeacherState the gate's decisions move.
-  std::shared_ptr<Vggt> teacher_model;
-  adaptation::TeacherState teacher;
-  if (run.traits.target) {
-    ASSIGN_OR_RETURN(teacher_model, adaptation::LoadTeacher(run));
-    teacher = adaptation::TeacherState(model::NamedTrainableParameters(*teacher_model),
-                                       run.gate.ema_momentum);
-  }
+  ASSIGN_OR_RETURN(adaptation::Teacher loaded_teacher, adaptation::LoadTeacherWithState(run));
+  const std::shared_ptr<Vggt> teacher_model = loaded_teacher.model;
+  adaptation::TeacherState& teacher = loaded_teacher.state;
   training::TeacherGate gate(run.gate);
 
   TrainResult result;

@@ -14,6 +14,7 @@
 #endif
 
 #include <mutex>
+#include <utility>
 
 #include <cmath>
 
@@ -154,35 +155,28 @@ void CudaResetPeakMemory() {
 #endif
 }
 
-int64_t CudaPeakAllocatedBytes() {
+namespace {
+// Peak (allocated, reserved) bytes of the current device's caching allocator since the last
+// reset; zeros without CUDA or before the first allocation (the allocator is not initialised).
+std::pair<int64_t, int64_t> CudaPeaks() {
 #ifdef COLON3R_WITH_CUDA
-  if (!at::hasCUDA()) return 0;
+  if (!at::hasCUDA()) return {0, 0};
   try {
     const auto stats =
         c10::cuda::CUDACachingAllocator::getDeviceStats(c10::cuda::current_device());
-    return stats.allocated_bytes[0].peak;  // [0] = StatType::AGGREGATE
-  } catch (const c10::Error&) {  // the allocator is not initialised: nothing allocated yet
-    return 0;
-  }
-#else
-  return 0;
-#endif
-}
-
-int64_t CudaPeakReservedBytes() {
-#ifdef COLON3R_WITH_CUDA
-  if (!at::hasCUDA()) return 0;
-  try {
-    const auto stats =
-        c10::cuda::CUDACachingAllocator::getDeviceStats(c10::cuda::current_device());
-    return stats.reserved_bytes[0].peak;
+    return {stats.allocated_bytes[0].peak, stats.reserved_bytes[0].peak};  // [0]: AGGREGATE
   } catch (const c10::Error&) {
-    return 0;
+    return {0, 0};
   }
 #else
-  return 0;
+  return {0, 0};
 #endif
 }
+}  // namespace
+
+int64_t CudaPeakAllocatedBytes() { return CudaPeaks().first; }
+
+int64_t CudaPeakReservedBytes() { return CudaPeaks().second; }
 
 std::string CudaDeviceName() {
 #ifdef COLON3R_WITH_CUDA

@@ -8,6 +8,7 @@
 #include <ATen/ATen.h>
 
 #include <cstdint>
+#include <memory>
 #include <string>
 
 #include "colon3r/adaptation/mode.hpp"
@@ -67,5 +68,16 @@ class TeacherState {
 
 // Detached clones of `tensors` (a shadow teacher from the student's initial trainable tensors).
 model::NamedTensors CloneTensors(const model::NamedTensors& tensors);
+
+struct AdaptationRun;
+
+// The single process's teacher: the model of LoadTeacher and the TeacherState over its own
+// trainable tensors (mu = the gate's EMA momentum). Without target terms (source-only) a null
+// model and an empty state.
+struct Teacher {
+  std::shared_ptr<model::Vggt> model;
+  TeacherState state;
+};
+Result<Teacher> LoadTeacherWithState(const AdaptationRun& run);
 
 }  // namespace colon3r::adaptation
