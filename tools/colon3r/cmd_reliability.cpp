@@ -6,16 +6,24 @@
 // extrinsics, intrinsics) or, without --teacher, the window's ground truth
 // (report::GroundTruthAsTeacher: depth with unlabelled pixels set to their frame's largest depth,
 // relative extrinsics, calibrated pinhole K, no confidence); the student depth is --student's
-// prediction or the teacher depth. Prints a short summary on stdout; logs go to stderr.
+// prediction or the teacher depth. --device runs the models and the reliability there (cpu, cuda,
+// cuda:N); --repeat N also times N more runs of the reliability alone (after two warm-up runs,
+// synchronised with the device) and prints their median and p90 in milliseconds, optionally as
+// JSON (--json): the benchmark of the GPU issue's reliability row. Prints a short summary on
+// stdout; logs go to stderr.
 #include <c10/core/GradMode.h>
+#include <nlohmann/json.hpp>
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
 #include <string>
 
+#include "colon3r/adaptation/run.hpp"
 #include "colon3r/core/config.hpp"
+#include "colon3r/core/file_util.hpp"
 #include "colon3r/core/logging.hpp"
 #include "colon3r/data/window_dataset.hpp"
 #include "colon3r/data/windows.hpp"
@@ -25,6 +33,8 @@
 #include "colon3r/reliability/options.hpp"
 #include "colon3r/reliability/reliability.hpp"
 #include "colon3r/report/reliability_report.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
+#include "bench_util.hpp"
 #include "commands.hpp"
 
 namespace colon3r::cli {
@@ -32,18 +42,20 @@ namespace {
 
 namespace fs = std::filesystem;
 
-Result<std::shared_ptr<model::Vggt>> LoadModel(const Flags& flags, const std::string& flag) {
+Result<std::shared_ptr<model::Vggt>> LoadModel(const Flags& flags, const std::string& flag,
+                                               const at::Device& device) {
   const std::string path = flags.Get(flag);
   auto vggt = model::LoadVggt(path, at::kFloat);
   if (!vggt.ok()) return vggt.status().WithContext("--" + flag + " " + path);
   (*vggt)->eval();
+  (*vggt)->to(device);
   return *vggt;
 }
 
 Result<pipeline::PredictionTensors> Predict(model::Vggt& vggt, const data::WindowTensors& window,
-                                            const std::string& flag) {
+                                            const at::Device& device, const std::string& flag) {
   c10::NoGradGuard no_grad;
-  auto output = vggt.Forward(window.images.unsqueeze(0));
+  auto output = vggt.Forward(window.images.to(device).unsqueeze(0));
   if (!output.ok()) return output.status().WithContext("--" + flag + " prediction");
   return pipeline::PredictionTensors::FromModelOutput(*output);
 }
@@ -85,6 +97,53 @@ Result<data::WindowTensors> LoadTheWindow(const Flags& flags, data::DatasetForma
   return *window;
 }
 
+reliability::WindowGeometry OnDevice(reliability::WindowGeometry g, const at::Device& device) {
+  for (at::Tensor* t : {&g.depth, &g.depth_conf, &g.extrinsics, &g.intrinsics}) {
+    if (t->defined()) *t = t->to(device);
+  }
+  return g;
+}
+
+void Synchronize(const at::Device& device) {
+  if (device.is_cuda()) CudaSynchronize();
+}
+
+// Milliseconds of `repeat` runs of `compute` after two warm-up runs, each synchronised.
+template <typename Compute>
+Result<std::vector<double>> TimeRuns(const Compute& compute, int64_t repeat,
+                                     const at::Device& device) {
+  std::vector<double> ms;
+  for (int64_t i = -2; i < repeat; ++i) {
+    Synchronize(device);
+    const auto t0 = std::chrono::steady_clock::now();
+    auto r = compute();
+    if (!r.ok()) return r.status();
+    Synchronize(device);
+    const double dt =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    if (i >= 0) ms.push_back(dt);
+  }
+  return ms;
+}
+
+Status ReportTimes(const Flags& flags, const data::WindowTensors& window, const at::Device& device,
+                   const std::vector<double>& ms) {
+  const double median = Percentile(ms, 0.5), p90 = Percentile(ms, 0.9);
+  const int64_t pairs = window.frames() * (window.frames() - 1);
+  std::printf("| device | frames | size | pairs | runs | median ms | p90 ms |\n");
+  std::printf("|---|---|---|---|---|---|---|\n");
+  std::printf("| %s | %lld | %lldx%lld | %lld | %zu | %.2f | %.2f |\n", device.str().c_str(),
+              static_cast<long long>(window.frames()), static_cast<long long>(window.width()),
+              static_cast<long long>(window.height()), static_cast<long long>(pairs), ms.size(),
+              median, p90);
+  if (!flags.Has("json")) return OkStatus();
+  const nlohmann::json j = {{"device", device.str()}, {"frames", window.frames()},
+                            {"width", window.width()}, {"height", window.height()},
+                            {"pairs", pairs},         {"runs_ms", ms},
+                            {"median_ms", median},     {"p90_ms", p90}};
+  return WriteFileAtomically(flags.Get("json"), j.dump(2) + "\n").WithContext("--json");
+}
+
 Status RunReliability(const Flags& flags) {
   auto log = GetLogger("reliability");
   auto format = data::ResolveDatasetFormat(flags.Get("format"), flags.Get("data"));
@@ -105,12 +164,14 @@ Status RunReliability(const Flags& flags) {
   }
   if (Status valid = options.Validate(); !valid.ok()) return valid.WithContext("--config");
 
+  ASSIGN_OR_RETURN(const at::Device device, adaptation::ParseDevice(flags.Get("device"), "--device"));
+  ASSIGN_OR_RETURN(const int64_t repeat, flags.GetIntAtLeast("repeat", 0));
   std::shared_ptr<model::Vggt> teacher_model, student_model;
   if (flags.Has("teacher")) {
-    ASSIGN_OR_RETURN(teacher_model, LoadModel(flags, "teacher"));
+    ASSIGN_OR_RETURN(teacher_model, LoadModel(flags, "teacher", device));
   }
   if (flags.Has("student")) {
-    ASSIGN_OR_RETURN(student_model, LoadModel(flags, "student"));
+    ASSIGN_OR_RETURN(student_model, LoadModel(flags, "student", device));
   }
   const model::Vggt* first = teacher_model ? teacher_model.get() : student_model.get();
   int64_t image_size = first ? first->config().img_size : data::PrepareOptions().image_size;
@@ -140,7 +201,7 @@ Status RunReliability(const Flags& flags) {
   std::string teacher_name = "ground truth";
   if (teacher_model) {
     ASSIGN_OR_RETURN(const pipeline::PredictionTensors p,
-                     Predict(*teacher_model, window, "teacher"));
+                     Predict(*teacher_model, window, device, "teacher"));
     geometry.depth = p.depth;
     geometry.depth_conf = p.depth_conf;
     geometry.extrinsics = p.extrinsics;
@@ -170,17 +231,26 @@ Status RunReliability(const Flags& flags) {
   std::string student_name = "teacher depth";
   if (student_model) {
     ASSIGN_OR_RETURN(const pipeline::PredictionTensors p,
-                     Predict(*student_model, window, "student"));
+                     Predict(*student_model, window, device, "student"));
     student_depth = p.depth;
     student_name = flags.Get("student");
   }
 
-  auto teacher = reliability::ComputeTeacherReliability(window.images, geometry, options);
-  if (!teacher.ok()) {
-    return teacher.status().WithContext(teacher_model ? "--teacher" : "ground-truth teacher");
+  geometry = OnDevice(geometry, device);
+  const at::Tensor images = window.images.to(device);
+  student_depth = student_depth.to(device);
+  auto compute = [&]() -> Result<reliability::Reliability> {
+    auto teacher = reliability::ComputeTeacherReliability(images, geometry, options);
+    if (!teacher.ok()) {
+      return teacher.status().WithContext(teacher_model ? "--teacher" : "ground-truth teacher");
+    }
+    return reliability::CombineWithStudent(*teacher, student_depth, options);
+  };
+  ASSIGN_OR_RETURN(const reliability::Reliability rel, compute());
+  if (repeat > 0) {
+    ASSIGN_OR_RETURN(const std::vector<double> ms, TimeRuns(compute, repeat, device));
+    if (Status timed = ReportTimes(flags, window, device, ms); !timed.ok()) return timed;
   }
-  ASSIGN_OR_RETURN(const reliability::Reliability rel,
-                   reliability::CombineWithStudent(*teacher, student_depth, options));
 
   report::ReliabilityReportOptions report_options;
   report_options.data = flags.Get("data") + " (" + data::DatasetFormatName(*format) + ")";
@@ -222,7 +292,8 @@ Command ReliabilityCommand() {
       "factors) as PNGs with a JSON summary and an HTML page",
       "colon3r reliability --data DIR [--format c3vd|simcol3d|video] --out DIR [--start N] "
       "[--window-frames T] [--teacher W.safetensors] [--student W.safetensors] [--config FILE] "
-      "[--image-size N] [--intrinsics predicted|calibrated]",
+      "[--image-size N] [--intrinsics predicted|calibrated] [--device cpu|cuda[:N]] [--repeat N "
+      "[--json FILE]]",
       {
           {"data", "dataset root: a sequence or a folder of sequences", false, true, ""},
           {"format", "dataset layout: c3vd, simcol3d or video (default: detected)", false, false, ""},
@@ -247,6 +318,13 @@ Command ReliabilityCommand() {
            "teacher camera: predicted (the teacher's K, or the ground truth's) or calibrated (the "
            "dataset's pinhole camera)",
            false, false, "predicted"},
+          {"device", "where the models and the reliability run: cpu, cuda or cuda:N", false, false,
+           "cpu"},
+          {"repeat",
+           "also time this many runs of the reliability alone (after two warm-up runs) and print "
+           "their median and p90",
+           false, false, "0"},
+          {"json", "with --repeat: also write the times as JSON to this file", false, false, ""},
       },
       &RunReliability};
 }

@@ -6,8 +6,12 @@
 #            checked against the float32 forward of the same random weights;
 #   update   one stage-2 update (Colon3R mode: teacher, reliability, 3 source + 1 target
 #            microbatch of 8 frames, gate) with the `small` preset at 224 px and with VGGT-1B at
-#            518 px (LoRA r16 on the last 12 global blocks), random Theta_0.
-# COLON3R_BENCH_PARTS="predict update" selects parts; COLON3R_BENCH_ITERS the timed runs.
+#            518 px (LoRA r16 on the last 12 global blocks), random Theta_0;
+#   split    the aggregator alone (no head) at 1 / 8 / 32 frames, bf16-heads + graph: the heads
+#            are the difference to the predict rows;
+#   reliability  METHOD.md §5 reliability of one 8-frame 518 x 518 window (56 pairs), CUDA and CPU;
+#   ceiling  tools/gpu/block_ceiling.py: one VGGT block's operators in PyTorch at the same shapes.
+# COLON3R_BENCH_PARTS="predict update" selects parts (default: all); COLON3R_BENCH_ITERS the timed runs.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BIN=${COLON3R_BUILD_DIR:-build-gpu}/bin/colon3r
@@ -15,12 +19,30 @@ R=${OUT:-/tmp}
 D=/tmp/colon3r-bench
 ITERS=${COLON3R_BENCH_ITERS:-10}
 mkdir -p "$D"
-for part in ${COLON3R_BENCH_PARTS:-predict update}; do
+for part in ${COLON3R_BENCH_PARTS:-predict split update reliability ceiling}; do
   case "$part" in
     predict)
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda \
         --precision autocast,bf16,bf16-heads --attention flash_or_efficient,cudnn --graph \
         --iters "$ITERS" --warmup 3 --json "$R/bench-predict.json" | tee "$R/bench-predict.md"
+      ;;
+    split)
+      "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \
+        --graph --parts aggregator --iters "$ITERS" --warmup 3 --json "$R/bench-split.json" |
+        tee "$R/bench-split.md"
+      ;;
+    reliability)
+      [ -d "$D/data/rel" ] || "$BIN" simulate --domain phantom --format c3vd --frames 8 --seed 1 \
+        --size 518x518 --out "$D/data/rel" >/dev/null
+      "$BIN" reliability --data "$D/data/rel" --image-size 518 --device cuda --repeat "$ITERS" \
+        --out "$D/rel-cuda" --json "$R/bench-reliability-cuda.json" | grep '^|' |
+        tee "$R/bench-reliability.md"
+      "$BIN" reliability --data "$D/data/rel" --image-size 518 --device cpu --repeat 2 \
+        --out "$D/rel-cpu" --json "$R/bench-reliability-cpu.json" | grep '^| cpu' |
+        tee -a "$R/bench-reliability.md"
+      ;;
+    ceiling)
+      python3 tools/gpu/block_ceiling.py | tee "$R/block-ceiling.md"
       ;;
     update)
       for s in "phantom c3vd 1" "synthetic simcol3d 2" "invivo video 3"; do
@@ -51,7 +73,7 @@ CFG
           --warmup 2 --json "$R/bench-update-$preset.json" | tee "$R/bench-update-$preset.md"
       done
       ;;
-    *) echo "gpu/bench: unknown part '$part' (predict, update)" >&2; exit 2 ;;
+    *) echo "gpu/bench: unknown part '$part' (predict, split, update, reliability, ceiling)" >&2; exit 2 ;;
   esac
 done
 nvidia-smi --query-gpu=name,memory.used --format=csv,noheader || true
