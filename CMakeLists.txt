@@ -8,6 +8,11 @@ option(COLON3R_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(COLON3R_WERROR "Treat warnings as errors (CI turns this on)" OFF)
 set(COLON3R_CUDA "AUTO" CACHE STRING "Build CUDA code: AUTO (when LibTorch has CUDA and nvcc exists), ON, OFF")
 set_property(CACHE COLON3R_CUDA PROPERTY STRINGS AUTO ON OFF)
+# Sanitizer builds (tools/sanitize.sh, tools/fuzz.sh): e.g. "address,undefined" or "thread", for
+# every target of the tree; COLON3R_FUZZ=ON (clang) adds the libFuzzer executables of tests/fuzz
+# and coverage instrumentation for them.
+set(COLON3R_SANITIZE "" CACHE STRING "-fsanitize= list for every target (empty: none)")
+option(COLON3R_FUZZ "Build the libFuzzer targets of tests/fuzz (clang)" OFF)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -23,6 +28,18 @@ if(COLON3R_CCACHE)
   set(CMAKE_C_COMPILER_LAUNCHER ${COLON3R_CCACHE})
   set(CMAKE_CXX_COMPILER_LAUNCHER ${COLON3R_CCACHE})
   set(CMAKE_CUDA_COMPILER_LAUNCHER ${COLON3R_CCACHE})
+endif()
+
+if(COLON3R_SANITIZE)
+  add_compile_options(-fsanitize=${COLON3R_SANITIZE} -fno-omit-frame-pointer
+                      -fno-sanitize-recover=all)
+  add_link_options(-fsanitize=${COLON3R_SANITIZE})
+endif()
+if(COLON3R_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "COLON3R_FUZZ=ON needs clang (libFuzzer): CXX=clang++-14 (tools/fuzz.sh)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link)
 endif()
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)

@@ -113,3 +113,9 @@ if(TARGET live_latency)
     COMMAND sh -c "rm -rf '${_live_dir}' && '$<TARGET_FILE:colon3r>' simulate --domain invivo --format video --frames 16 --seed 5 --size 140x112 --out '${_live_dir}/seq' >/dev/null && '$<TARGET_FILE:live_latency>' --video '${_live_dir}/seq/video.avi' --preset tiny --image-size 112 --json '${_live_dir}/latency.json' && test -s '${_live_dir}/latency.json'")
   set_tests_properties(bench.live_latency_smoke PROPERTIES TIMEOUT 300)
 endif()
+
+# Fuzz targets of the parsers (tests/fuzz): replayed here on their seeds and regression files;
+# fresh mutations run under libFuzzer in the clang build of tools/fuzz.sh.
+if(TARGET colon3r::data)
+  add_subdirectory(fuzz)
+endif()

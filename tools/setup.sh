@@ -21,6 +21,8 @@ PACKAGES=(
   python3-open3d          # tests: an independent reader of the PLY / glTF files
   prometheus              # tests: `promtool check metrics` on /metrics
   chromium                # tests: the dashboard page in headless Chromium, with a screenshot
+  clang-14 libclang-rt-14-dev llvm-14  # tests: libFuzzer, ASan / UBSan / TSan runtimes, symbolizer
+                                       # (tools/fuzz.sh, tools/sanitize.sh)
 )
 
 SUDO=""

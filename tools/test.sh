@@ -1,5 +1,8 @@
 #!/usr/bin/env bash
-# The README's test command: set-up (apt), configure, build with warnings as errors, run ctest.
+# The README's test command: set-up (apt), configure, build with warnings as errors, run ctest;
+# then the sanitizer runs (tools/sanitize.sh: ASan + UBSan, TSan) and a bounded libFuzzer run of
+# every parser (tools/fuzz.sh, COLON3R_FUZZ_SECONDS per target). COLON3R_SANITIZERS=0 skips both
+# (a quick local loop; CI runs them).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 start=$(date +%s)
@@ -8,5 +11,11 @@ if command -v ccache >/dev/null; then ccache -z >/dev/null || true; fi
 bash tools/build.sh -DCOLON3R_WERROR=ON -DCOLON3R_BUILD_TESTS=ON -DCOLON3R_CUDA=AUTO
 built=$(date +%s)
 ctest --test-dir "${COLON3R_BUILD_DIR:-build}" --output-on-failure -j "$(nproc)" --timeout 900
+tested=$(date +%s)
+if [ "${COLON3R_SANITIZERS:-1}" != 0 ]; then
+  bash tools/sanitize.sh
+  bash tools/fuzz.sh "${COLON3R_FUZZ_SECONDS:-20}"
+fi
 end=$(date +%s)
-echo "test.sh: set-up + build $((built - start)) s, tests $((end - built)) s, total $((end - start)) s"
+echo "test.sh: set-up + build $((built - start)) s, tests $((tested - built)) s," \
+  "sanitizers + fuzzing $((end - tested)) s, total $((end - start)) s"

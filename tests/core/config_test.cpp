@@ -66,6 +66,21 @@ TEST(Config, UnknownFieldNamesFileLineAndField) {
                        AllOf(HasSubstr("c.pbtxt:3:"), HasSubstr("\"tau\""))));
 }
 
+TEST(Config, DeviceNamesAreCheckedWhenTheFileIsRead) {
+  TempDir dir;
+  config::Colon3rConfig c;
+  EXPECT_THAT(LoadText(dir, "run { device: \"cuda:99999999999\" }\n", &c),
+              StatusIs(StatusCode::kInvalidArgument,
+                       HasSubstr("c.pbtxt:1: run.device = \"cuda:99999999999\": must be cpu")));
+  EXPECT_THAT(LoadText(dir, "pipeline {\n  teacher { device: \"gpu0\" }\n}\n", &c),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("c.pbtxt:2: pipeline.teacher.device")));
+  for (const char* ok : {"cpu", "cuda", "cuda:0", "cuda:63"}) {
+    EXPECT_TRUE(LoadText(dir, std::string("run { device: \"") + ok + "\" }\n", &c).ok()) << ok;
+  }
+  EXPECT_FALSE(LoadText(dir, "run { device: \"cuda:64\" }\n", &c).ok());
+  EXPECT_FALSE(LoadText(dir, "run { device: \"cuda:\" }\n", &c).ok());
+}
+
 TEST(Config, WrongTypeNamesTheLine) {
   TempDir dir;
   config::Colon3rConfig c;

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
@@ -172,6 +173,50 @@ TEST_F(CliReliabilityTest, ErrorsNameTheFlag) {
   r = RunCommand(Cli(Args(out) + " --config " + dir_.File("missing.pbtxt")), true);
   EXPECT_NE(r.exit_code, 0);
   EXPECT_THAT(r.output, HasSubstr("--config"));
+}
+
+// --redact leaves out every picture that shows frames (frames.png, the term grids), keeps the
+// numbers; --repeat times the reliability and writes the times as JSON.
+TEST_F(CliReliabilityTest, RedactedReportHasNoFramePicturesAndRepeatTimesTheRuns) {
+  const std::string out = dir_.File("redacted");
+  const std::string json = dir_.File("times.json");
+  const CommandResult r =
+      RunCommand(Cli(Args(out) + " --redact --repeat 2 --json " + json), /*merge_stderr=*/true);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_FALSE(fs::exists(out + "/frames.png"));
+  for (const char* term : kTerms) EXPECT_FALSE(fs::exists(out + "/" + term + ".png")) << term;
+  EXPECT_TRUE(fs::exists(out + "/pairs.png"));
+  EXPECT_EQ(ReadJson(out + "/summary.json")["redacted"], true);
+  std::ifstream html(out + "/index.html");
+  const std::string page((std::istreambuf_iterator<char>(html)), std::istreambuf_iterator<char>());
+  EXPECT_THAT(page, HasSubstr("redacted"));
+  EXPECT_EQ(page.find("frames.png"), std::string::npos);
+  const nlohmann::json times = ReadJson(json);
+  EXPECT_EQ(times["runs_ms"].size(), 2u);
+  EXPECT_EQ(times["pairs"], kFrames * (kFrames - 1));
+  EXPECT_GT(times["median_ms"].get<double>(), 0.0);
+  EXPECT_THAT(r.output, HasSubstr("| cpu | 4 | 112x84 | 12 | 2 |"));
+}
+
+// What the CLI writes is the owner's only (umask 077), unless COLON3R_UMASK says otherwise; a
+// mask that is not octal is refused, naming the variable.
+TEST_F(CliReliabilityTest, WrittenFilesAreOwnerOnlyUnlessColon3rUmaskSaysOtherwise) {
+  auto mode = [](const std::string& path) {
+    return static_cast<unsigned>(fs::status(path).permissions() & fs::perms::all);
+  };
+  const std::string own = dir_.File("own");
+  ASSERT_EQ(RunCommand(Cli(Args(own))).exit_code, 0);
+  EXPECT_EQ(mode(own), 0700u);
+  EXPECT_EQ(mode(own + "/index.html"), 0600u);
+  EXPECT_EQ(mode(own + "/frames.png"), 0600u);
+  EXPECT_EQ(mode(data_ + "/seq_a/video.avi"), 0600u);  // the simulator's video (SetUp)
+  const std::string shared = dir_.File("shared");
+  ASSERT_EQ(RunCommand("COLON3R_UMASK=022 " + Cli(Args(shared))).exit_code, 0);
+  EXPECT_EQ(mode(shared), 0755u);
+  EXPECT_EQ(mode(shared + "/index.html"), 0644u);
+  const CommandResult bad = RunCommand("COLON3R_UMASK=rw " + Cli(Args(dir_.File("bad"))), true);
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_THAT(bad.output, HasSubstr("COLON3R_UMASK = \"rw\": expected an octal"));
 }
 
 }  // namespace

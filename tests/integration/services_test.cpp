@@ -153,7 +153,7 @@ TEST_F(ServicesTest, ForeignAndMalformedMessagesAreRejectedNamingTopicAndField) 
   }
   // An operator's view of the same run: every service alive, the gate's last decision.
   const CommandResult monitor =
-      RunCommand(Cli("monitor --config " + config_ + " --once --json --wait 2"));
+      RunCommand(Cli("monitor --config " + config_ + " --once --json --wait 5"));
   const bool still_running = !finished;  // then every service was alive while it listened
   launch.join();
   ASSERT_EQ(r.exit_code, 0) << r.output;
@@ -175,7 +175,9 @@ TEST_F(ServicesTest, ForeignAndMalformedMessagesAreRejectedNamingTopicAndField) 
 }
 
 TEST_F(ServicesTest, AServiceThatNeverComesUpFailsTheLaunchNamingItWithinItsTimeout) {
-  Prepare("hung", 4, "startup_timeout_s: 4");
+  // 15 s: the real services must come up within it on a loaded 2-core CI machine (4 s was seen
+  // to fail for ingest there); the hung gate never does.
+  Prepare("hung", 4, "startup_timeout_s: 15");
   // The real services, but a gate that never answers.
   const std::string bin = dir_.File("bin");
   fs::create_directories(bin);
@@ -193,7 +195,7 @@ TEST_F(ServicesTest, AServiceThatNeverComesUpFailsTheLaunchNamingItWithinItsTime
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_NE(r.exit_code, 0);
-  EXPECT_THAT(r.output, HasSubstr("service gate did not become ready within 4 s"));
+  EXPECT_THAT(r.output, HasSubstr("service gate did not become ready within 15 s"));
   EXPECT_LT(seconds, 40.0);
   // Nothing is left behind.
   const nlohmann::json services = Services();

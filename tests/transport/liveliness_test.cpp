@@ -10,6 +10,7 @@
 
 #include <cstdlib>
 #include <cstring>
+#include <fstream>
 #include <sstream>
 
 #include "colon3r/tensor/torch_compat.hpp"
@@ -31,6 +32,8 @@ using testing::WaitUntil;
 constexpr char kPeerEnv[] = "COLON3R_TRANSPORT_PEER";
 constexpr char kEchoIn[] = "colon3r/test/EchoIn";
 constexpr char kEchoOut[] = "colon3r/test/EchoOut";
+constexpr char kFlood[] = "colon3r/test/Flood";
+constexpr int64_t kFloodSampleBytes = 1 << 20;
 
 // A child process running TransportPeer.DISABLED_Run in `mode`; SIGKILL'ed and reaped by the
 // destructor if still running.
@@ -84,8 +87,9 @@ class PeerProcess {
   pid_t pid_ = -1;
 };
 
-// The peer side. Modes: "heartbeat" (writes one heartbeat, then idles until killed) and "echo"
-// (writes every window of EchoIn back on EchoOut until a Control "stop").
+// The peer side. Modes: "heartbeat" (writes one heartbeat, then idles until killed), "echo"
+// (writes every window of EchoIn back on EchoOut until a Control "stop") and "flood" (writes
+// 1 MiB windows numbered 0, 1, ... on Flood as fast as the transport lets it until killed).
 TEST(TransportPeer, DISABLED_Run) {
   const char* spec = std::getenv(kPeerEnv);
   if (spec == nullptr) GTEST_SKIP() << "runs only as a peer process";
@@ -102,6 +106,19 @@ TEST(TransportPeer, DISABLED_Run) {
     ASSERT_OK(writer.Write(HeartbeatMsg{"run-a", "peer", ::getpid(), "running", 0, 0}));
     while (std::chrono::steady_clock::now() < give_up) {
       std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    return;
+  }
+  if (mode == "flood") {
+    ASSERT_OK_AND_ASSIGN(auto writer,
+                         Writer<WindowMsg>::Create(participant, kFlood, QosClass::kWork));
+    ASSERT_OK(writer.WaitForReaders(1, std::chrono::seconds(30)));
+    WindowMsg window;
+    window.run_id = "run-a";
+    window.tensors = {{"images", at::full({kFloodSampleBytes / 4}, 0.5f)}};
+    while (std::chrono::steady_clock::now() < give_up) {
+      ASSERT_OK(writer.Write(window));
+      ++window.window_index;
     }
     return;
   }
@@ -226,6 +243,65 @@ TEST(Liveliness, TwentyMegabyteWindowCrossesProcessesAndComesBackBitExact) {
 
   ASSERT_OK(control.Write(ControlMsg{"run-a", "stop", 0, ""}));
   EXPECT_EQ(peer.WaitForExit(std::chrono::seconds(20)), 0);
+}
+
+// Resident memory of this process in bytes (VmRSS), 0 when unknown.
+int64_t ResidentBytes() {
+  std::ifstream status("/proc/self/status");
+  std::string key;
+  int64_t kib = 0;
+  while (status >> key) {
+    if (key == "VmRSS:") {
+      status >> kib;
+      return kib * 1024;
+    }
+    status.ignore(4096, '\n');
+  }
+  return 0;
+}
+
+// A publisher in another process flooding a work topic with 1 MiB samples while the subscriber
+// does not take: the subscriber's memory stays bounded by the work class's resource limit (the
+// writer is held back, nothing piles up), no sample is lost, and the flow resumes once it takes.
+TEST(Load, AFloodingPublisherDoesNotGrowASubscriberThatIsNotTaking) {
+  const uint32_t domain = UniqueDomainId();
+  ASSERT_OK_AND_ASSIGN(auto participant, Participant::Create(TestOptions(domain, "subscriber")));
+  ASSERT_OK_AND_ASSIGN(auto reader,
+                       Reader<WindowMsg>::Create(participant, kFlood, QosClass::kWork, "run-a"));
+  PeerProcess flood("flood", domain);
+  ASSERT_TRUE(flood.started());
+  std::vector<int64_t> indices;
+  auto take = [&] {
+    auto got = reader.Take();
+    if (got.ok()) {
+      for (const WindowMsg& w : *got) indices.push_back(w.window_index);
+    }
+    return got.ok() ? got->size() : size_t{0};
+  };
+  ASSERT_TRUE(WaitUntil([&] { return take() > 0; }, std::chrono::seconds(30)))
+      << "no sample from the flooding peer";
+  const int64_t before = ResidentBytes();
+  std::this_thread::sleep_for(std::chrono::seconds(3));  // not taking while it floods
+  const int64_t growth = ResidentBytes() - before;
+  // The reader's limit plus what is in flight in Cyclone's receive path (socket buffer and
+  // defragmentation of the next samples). (Counting what one Take returns says nothing: taking
+  // frees room, and delivery refills it while the take runs.)
+  const int64_t bound = 2 * kWorkReaderMaxSamples * kFloodSampleBytes;
+  std::printf("flood: resident growth %.1f MiB in 3 s not taking (bound %.1f MiB)\n",
+              growth / 1048576.0, bound / 1048576.0);
+  EXPECT_LT(growth, bound);
+  take();
+  // Once taking resumes: more samples, numbered without a gap (reliable: held back, not dropped).
+  ASSERT_TRUE(WaitUntil(
+      [&] {
+        take();
+        return static_cast<int>(indices.size()) >= 3 * kWorkReaderMaxSamples;
+      },
+      std::chrono::seconds(30)));
+  for (size_t i = 0; i < indices.size(); ++i) {
+    ASSERT_EQ(indices[i], indices[0] + static_cast<int64_t>(i)) << "sample " << i;
+  }
+  flood.Kill();
 }
 
 }  // namespace

@@ -26,7 +26,10 @@ Status RunEval(const Flags& flags) {
   ASSIGN_OR_RETURN(const int64_t max_windows, flags.GetIntAtLeast("max-windows", 0));
   ASSIGN_OR_RETURN(const int64_t stride, flags.GetIntAtLeast("stride", 0));
   ASSIGN_OR_RETURN(const int64_t window_frames, flags.GetIntAtLeast("window-frames", 2));
-  ASSIGN_OR_RETURN(const int64_t report_windows, flags.GetIntAtLeast("report-windows", 0));
+  ASSIGN_OR_RETURN(int64_t report_windows, flags.GetIntAtLeast("report-windows", 0));
+  // --redact: no picture or point cloud of a window (they show the patient's frames); the
+  // metrics files and report.html's tables are still written.
+  if (flags.GetSwitch("redact")) report_windows = 0;
   pipeline::EvalOptions eval;
   eval.device = flags.Get("device");
   eval.max_windows = max_windows;
@@ -124,6 +127,9 @@ Command EvalCommand() {
            false, "0"},
           {"window-frames", "frames per window T without --protocol", false, false, "8"},
           {"report-windows", "windows drawn in report.html", false, false, "8"},
+          {"redact",
+           "leave the windows' pictures and point clouds out of the report (--report-windows 0)",
+           true, false, ""},
           {"intrinsics",
            "camera of the CV residual: predicted (from the predicted field of view) or calibrated "
            "(the dataset's pinhole camera where it has one)",

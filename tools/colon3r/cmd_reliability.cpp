@@ -256,6 +256,7 @@ Status RunReliability(const Flags& flags) {
   report_options.data = flags.Get("data") + " (" + data::DatasetFormatName(*format) + ")";
   report_options.teacher = teacher_name;
   report_options.student = student_name;
+  report_options.redact = flags.GetSwitch("redact");
   const std::string out = flags.Get("out");
   if (Status written = report::WriteReliabilityReport(window, rel, out, report_options);
       !written.ok()) {
@@ -293,7 +294,7 @@ Command ReliabilityCommand() {
       "colon3r reliability --data DIR [--format c3vd|simcol3d|video] --out DIR [--start N] "
       "[--window-frames T] [--teacher W.safetensors] [--student W.safetensors] [--config FILE] "
       "[--image-size N] [--intrinsics predicted|calibrated] [--device cpu|cuda[:N]] [--repeat N "
-      "[--json FILE]]",
+      "[--json FILE]] [--redact]",
       {
           {"data", "dataset root: a sequence or a folder of sequences", false, true, ""},
           {"format", "dataset layout: c3vd, simcol3d or video (default: detected)", false, false, ""},
@@ -325,6 +326,9 @@ Command ReliabilityCommand() {
            "their median and p90",
            false, false, "0"},
           {"json", "with --repeat: also write the times as JSON to this file", false, false, ""},
+          {"redact",
+           "leave out the pictures that show the frames (frames.png, the pixel-term grids)", true,
+           false, ""},
       },
       &RunReliability};
 }

@@ -3,6 +3,7 @@
 #include <exception>
 #include <string>
 
+#include "colon3r/core/file_util.hpp"
 #include "colon3r/core/logging.hpp"
 #include "commands.hpp"
 
@@ -15,7 +16,8 @@ void PrintHelp() {
     std::printf("  %-16s %s\n", c.name.c_str(), c.summary.c_str());
   }
   std::printf("  %-16s %s\n", "help", "list the commands, or `help <command>` for its flags");
-  std::printf("\nEnvironment: COLON3R_LOG_LEVEL=trace|debug|info|warn|error overrides log levels.\n");
+  std::printf("\nEnvironment: COLON3R_LOG_LEVEL=trace|debug|info|warn|error overrides log levels;\n"
+              "COLON3R_UMASK (octal, default 077: files 0600, folders 0700) the mode of what is written.\n");
 }
 
 int Help(const char* name) {
@@ -39,6 +41,10 @@ int main(int argc, char** argv) {
     return argc < 2 ? 2 : 0;
   }
   if (auto status = colon3r::InitLogging(); !status.ok()) {
+    std::fprintf(stderr, "colon3r: %s\n", status.ToString().c_str());
+    return 2;
+  }
+  if (auto status = colon3r::ApplyFileCreationMask(); !status.ok()) {
     std::fprintf(stderr, "colon3r: %s\n", status.ToString().c_str());
     return 2;
   }

@@ -5,6 +5,8 @@
 
 #include <fstream>
 #include <sstream>
+#include <string>
+#include <utility>
 
 #include "colon3r/core/logging.hpp"
 #include "colon3r/idl/colon3r_config.pb.h"
@@ -150,6 +152,22 @@ Result<TextProtoLocations> ReadTextProtoFile(const std::string& path, pb::Messag
   return ParseTextProto(text.str(), path, message);
 }
 
+namespace {
+
+// "cpu", "cuda" or "cuda:N" with N in [0, 63] (the syntax adaptation::ParseDevice accepts; whether
+// the card exists is checked where the device is opened). `allow_empty`: a service's own device.
+bool IsDeviceName(const std::string& text, bool allow_empty) {
+  if (text.empty()) return allow_empty;
+  if (text == "cpu" || text == "cuda") return true;
+  if (text.rfind("cuda:", 0) != 0 || text.size() < 6 || text.size() > 7) return false;
+  for (size_t i = 5; i < text.size(); ++i) {
+    if (text[i] < '0' || text[i] > '9') return false;
+  }
+  return std::stoi(text.substr(5)) <= 63;
+}
+
+}  // namespace
+
 std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
   std::vector<FieldViolation> v;
   auto require = [&v](bool ok, const char* field, const char* problem) {
@@ -181,6 +199,7 @@ std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
   require(a.gate().tau_sup() >= 0 && a.gate().tau_sup() <= 1, "adaptation.gate.tau_sup",
           "must be in [0, 1] (a mean reliability weight)");
   require(a.gate().tau_scale() >= 0, "adaptation.gate.tau_scale", "must be >= 0");
+  require(IsDeviceName(c.run().device(), false), "run.device", "must be cpu, cuda or cuda:N (N <= 63)");
   require(c.run().precision() == "f32" || c.run().precision() == "bf16", "run.precision",
           "must be f32 or bf16 (bf16: CUDA autocast of the aggregator)");
   const auto& r = c.reliability();
@@ -196,6 +215,16 @@ std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
           "must be lockstep or pipelined");
   require(p.domain_id() <= 230, "pipeline.domain_id", "must be in [0, 230] (DDSI port range)");
   require(p.prefetch() >= 0, "pipeline.prefetch", "must be >= 0");
+  for (const auto& [service, field] :
+       {std::pair{&p.ingest(), "pipeline.ingest.device"},
+        std::pair{&p.teacher(), "pipeline.teacher.device"},
+        std::pair{&p.reliability(), "pipeline.reliability.device"},
+        std::pair{&p.student(), "pipeline.student.device"},
+        std::pair{&p.gate(), "pipeline.gate.device"},
+        std::pair{&p.mapper(), "pipeline.mapper.device"}}) {
+    require(IsDeviceName(service->device(), true), field,
+            "must be empty (run.device), cpu, cuda or cuda:N (N <= 63)");
+  }
   require(p.max_staleness() >= 0, "pipeline.max_staleness", "must be >= 0");
   require(p.teacher_sync_every() >= 1, "pipeline.teacher_sync_every", "must be >= 1");
   require(p.max_staleness() >= p.teacher_sync_every() - 1, "pipeline.max_staleness",

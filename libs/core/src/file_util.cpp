@@ -1,12 +1,15 @@
 #include "colon3r/core/file_util.hpp"
 
+#include <dirent.h>
 #include <fcntl.h>
 #include <ftw.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -19,6 +22,28 @@ std::string DirectoryOf(const std::string& path) {
   if (slash == std::string::npos) return ".";
   if (slash == 0) return "/";
   return path.substr(0, slash);
+}
+
+// Removes `path`.tmp.<pid> files of writers that no longer run (killed mid-write), on file
+// systems without O_TMPFILE.
+void RemoveStaleTemporaries(const std::string& path) {
+  const std::string dir = DirectoryOf(path);
+  const size_t slash = path.find_last_of('/');
+  const std::string prefix =
+      (slash == std::string::npos ? path : path.substr(slash + 1)) + ".tmp.";
+  DIR* d = ::opendir(dir.c_str());
+  if (d == nullptr) return;
+  while (const dirent* e = ::readdir(d)) {
+    const std::string name = e->d_name;
+    if (name.compare(0, prefix.size(), prefix) != 0) continue;
+    char* end = nullptr;
+    const long pid = std::strtol(name.c_str() + prefix.size(), &end, 10);
+    if (end == name.c_str() + prefix.size() || *end != '\0' || pid <= 0) continue;
+    if (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH) {
+      ::unlink((dir + "/" + name).c_str());
+    }
+  }
+  ::closedir(d);
 }
 
 }  // namespace
@@ -41,11 +66,28 @@ Status FileWriter::Write(const void* data, size_t size) {
 Status WriteFileAtomically(const std::string& path,
                            const std::function<Status(FileWriter&)>& produce) {
   const std::string temp = path + ".tmp." + std::to_string(::getpid());
-  const int fd = ::open(temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  // An unnamed file in the target's folder (O_TMPFILE), given the temporary name only once it is
+  // complete: a writer killed while writing leaves nothing behind (the kernel frees the unnamed
+  // file), only one killed in the microseconds between link and rename leaves `temp`. Folders
+  // whose file system has no O_TMPFILE get a named temporary file from the start.
+  bool unnamed = true;
+  int fd = ::open(DirectoryOf(path).c_str(), O_TMPFILE | O_WRONLY | O_CLOEXEC, 0666);
+  if (fd < 0) {
+    unnamed = false;
+    RemoveStaleTemporaries(path);
+    fd = ::open(temp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
+  }
   if (fd < 0) return IoError(temp + ": cannot create", errno);
   FileWriter writer(fd, path);
   Status status = produce(writer);
   if (status.ok() && ::fsync(fd) != 0) status = IoError(path + ": fsync failed", errno);
+  if (status.ok() && unnamed) {
+    const std::string self = "/proc/self/fd/" + std::to_string(fd);
+    ::unlink(temp.c_str());  // a leftover of a writer of this pid killed before its rename
+    if (::linkat(AT_FDCWD, self.c_str(), AT_FDCWD, temp.c_str(), AT_SYMLINK_FOLLOW) != 0) {
+      status = IoError(path + ": cannot name the written file " + temp, errno);
+    }
+  }
   if (::close(fd) != 0 && status.ok()) status = IoError(path + ": close failed", errno);
   if (status.ok() && ::rename(temp.c_str(), path.c_str()) != 0) {
     status = IoError(path + ": cannot rename " + temp + " over it", errno);
@@ -92,6 +134,21 @@ Status RemoveTree(const std::string& path) {
   if (rc != 0) {
     return IoError("cannot remove '" + path + "': " + std::strerror(rc > 0 ? rc : errno));
   }
+  return OkStatus();
+}
+
+Status ApplyFileCreationMask() {
+  const char* text = std::getenv("COLON3R_UMASK");
+  unsigned long mask = 077;
+  if (text != nullptr && *text != '\0') {
+    char* end = nullptr;
+    mask = std::strtoul(text, &end, 8);
+    if (*end != '\0' || mask > 0777) {
+      return InvalidArgumentError(std::string("COLON3R_UMASK = \"") + text +
+                                  "\": expected an octal file-creation mask such as 077 or 022");
+    }
+  }
+  ::umask(static_cast<mode_t>(mask));
   return OkStatus();
 }
 

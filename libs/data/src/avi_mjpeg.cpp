@@ -549,7 +549,7 @@ Result<MjpegAviWriter> MjpegAviWriter::Create(const std::string& path, int width
   const uint64_t g = std::gcd(rate, scale);
   writer.rate_ = static_cast<uint32_t>(rate / g);
   writer.scale_ = static_cast<uint32_t>(scale / g);
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
   if (fd < 0) return IoError(path + ": cannot create", errno);
   writer.file_ = AviFile(fd);
   RETURN_IF_ERROR(writer.Append(writer.Headers(0, 4), path + " headers"));

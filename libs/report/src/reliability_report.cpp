@@ -340,6 +340,7 @@ Json Summary(const data::WindowTensors& window, const reliability::Reliability& 
   j["data"] = options.data;
   j["teacher"] = options.teacher;
   j["student"] = options.student;
+  j["redacted"] = options.redact;
   j["sequence"] = window.sequence;
   j["start"] = window.start;
   j["frames"] = in.s;
@@ -458,8 +459,12 @@ std::string Html(const data::WindowTensors& window, const reliability::Reliabili
   for (const auto& term : in.term_means) h += "<td>" + FormatNumber(term.second) + "</td>";
   h += "</tr>\n</table>\n";
 
-  h += "<h2>Frames</h2>\n<figure><img src=\"frames.png\" alt=\"frames\"><figcaption>C_img per "
-       "frame: green = pass, red = blank or blurred</figcaption></figure>\n<table>\n<tr><th>"
+  h += "<h2>Frames</h2>\n";
+  h += options.redact ? std::string("<p>Pictures of the frames left out (redacted report).</p>\n")
+                      : std::string("<figure><img src=\"frames.png\" alt=\"frames\"><figcaption>"
+                                    "C_img per frame: green = pass, red = blank or blurred"
+                                    "</figcaption></figure>\n");
+  h += "<table>\n<tr><th>"
        "frame</th><th>C_img</th><th>exposed fraction</th><th>Laplacian variance</th><th>median "
        "depth</th></tr>\n";
   for (const Json& f : summary["frame_terms"]) {
@@ -485,6 +490,11 @@ std::string Html(const data::WindowTensors& window, const reliability::Reliabili
        "[0, 1], black where m = 0, the tile's mean in its corner); the diagonal shows frame "
        "i.</p>\n";
   for (const auto& [name, values] : in.terms) {
+    if (options.redact) {
+      h += "<p>" + HtmlEscape(name) + ": mean " + FormatNumber(values.mean().item<double>()) +
+           " (grid left out: redacted report)</p>\n";
+      continue;
+    }
     h += "<figure><img src=\"" + HtmlEscape(name) + ".png\" alt=\"" + HtmlEscape(name) +
          "\"><figcaption>" + HtmlEscape(name) + ", mean " +
          FormatNumber(values.mean().item<double>()) + "</figcaption></figure>\n";
@@ -576,13 +586,16 @@ Status WriteReliabilityReport(const data::WindowTensors& window,
     RETURN_IF_ERROR(MakeDirs(dir));
     const TermGridLayout layout = ComputeTermGridLayout(in.s, in.h, in.w, options);
     for (const auto& [name, values] : in.terms) {
+      if (options.redact) break;
       const std::string subtitle = "(row i = source, column j = target)";
       RETURN_IF_ERROR(WritePng(TermGrid(in, name, values, layout, subtitle),
                                (root / (name + ".png")).string()));
     }
     RETURN_IF_ERROR(WritePng(PairPanels(in), (root / "pairs.png").string()));
-    RETURN_IF_ERROR(
-        WritePng(FramesStrip(in, rel, layout, window.start), (root / "frames.png").string()));
+    if (!options.redact) {
+      RETURN_IF_ERROR(
+          WritePng(FramesStrip(in, rel, layout, window.start), (root / "frames.png").string()));
+    }
     const Json summary = Summary(window, rel, in, options);
     RETURN_IF_ERROR(WriteFileAtomically((root / "summary.json").string(), summary.dump(2) + "\n"));
     RETURN_IF_ERROR(WriteFileAtomically((root / "index.html").string(),

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "colon3r/adaptation/checkpointer.hpp"
+#include "colon3r/core/file_util.hpp"
 #include "colon3r/core/config.hpp"
 #include "colon3r/core/flags.hpp"
 #include "colon3r/core/logging.hpp"
@@ -123,6 +124,10 @@ int ServiceMain(const std::string& name, int argc, char** argv,
   if (!flags.ok()) {
     std::fprintf(stderr, "colon3r-%s: %s\nflags:\n%s", name.c_str(),
                  flags.status().ToString().c_str(), Flags::Usage(specs).c_str());
+    return 2;
+  }
+  if (Status mask = ApplyFileCreationMask(); !mask.ok()) {
+    std::fprintf(stderr, "colon3r-%s: %s\n", name.c_str(), mask.ToString().c_str());
     return 2;
   }
   ServiceContext c;

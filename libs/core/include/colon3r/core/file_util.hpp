@@ -31,6 +31,13 @@ Status WriteFileAtomically(const std::string& path,
                            const std::function<Status(FileWriter&)>& produce);
 Status WriteFileAtomically(const std::string& path, std::string_view content);
 
+// Files Colon3R writes hold patient frames, predictions and maps, so by default only their owner
+// may read them: sets the process's file-creation mask from COLON3R_UMASK (octal, e.g. "027" or
+// "022"; unset: "077", files 0600 and directories 0700). InvalidArgument naming the variable for
+// text that is not an octal mask. The CLI and every service call it first thing in main; the
+// writers create files with mode 0666 and directories with 0777, so the mask decides.
+Status ApplyFileCreationMask();
+
 // Reads a whole file.
 Result<std::string> ReadFileToString(const std::string& path);
 

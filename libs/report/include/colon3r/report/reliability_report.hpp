@@ -30,6 +30,10 @@ struct ReliabilityReportOptions {
   // Width in pixels of one tile of the term grids and of frames.png; the [H,W] maps are scaled
   // by tile_width / W (enlarged with nearest-neighbour sampling, so pixels stay visible).
   int tile_width = 160;
+  // Leaves out every picture that shows the frames (frames.png and the pixel-term grids, whose
+  // diagonal tiles are the frames): for reports that leave the care team. pairs.png (per-pair
+  // numbers only), summary.json and index.html's tables are still written.
+  bool redact = false;
 
   // InvalidArgument "ReliabilityReportOptions.tile_width = <v>: must be in [16, 2048]".
   Status Validate() const;
