@@ -24,9 +24,10 @@ configure() {  # dir sanitizers extra-flags...
   local dir=$1 san=$2
   shift 2
   [ -f "$dir/build.ninja" ] && return 0
+  mkdir -p "$dir"
   CC=clang-14 CXX=clang++-14 cmake -S . -B "$dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
     -DCOLON3R_SANITIZE="$san" -DCOLON3R_BUILD_TESTS=ON -DCOLON3R_CUDA=OFF -DCOLON3R_WERROR=OFF \
-    "$@" > "$dir.configure.log" 2>&1 || { cat "$dir.configure.log"; exit 1; }
+    "$@" > "$dir/configure.log" 2>&1 || { cat "$dir/configure.log"; exit 1; }
 }
 if [ "${1:-}" != --tsan-only ]; then
   configure "$B" address,undefined -DCOLON3R_FUZZ=ON
