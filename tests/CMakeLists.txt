@@ -10,6 +10,11 @@ colon3r_add_test(tensor SOURCES ${_tensor_tests} DEPS colon3r::tensor)
 file(GLOB _transport_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/transport/*_test.cpp)
 if(_transport_tests AND TARGET colon3r::transport)
   colon3r_add_test(transport SOURCES ${_transport_tests} DEPS colon3r::transport)
+  # DDS Security (security_test.cpp) and its permissions: every topic of names.hpp granted.
+  add_test(NAME transport.make_test_pki_grants_every_topic
+    COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/transport/make_test_pki_topics_test.sh
+            ${PROJECT_SOURCE_DIR} ${CMAKE_BINARY_DIR}/test-data/dds-pki-topics)
+  set_tests_properties(transport.make_test_pki_grants_every_topic PROPERTIES TIMEOUT 60)
 endif()
 
 file(GLOB _geometry_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/geometry/*_test.cpp)

@@ -11,6 +11,8 @@ PACKAGES=(
   nlohmann-json3-dev      # safetensors headers, JSON reports
   libgtest-dev libgmock-dev          # tests
   cyclonedds-dev cyclonedds-tools    # DDS transport (idlc, ddsperf)
+  openssl                 # tests: deploy/security/make_test_pki.sh (the DDS Security test PKI)
+  tcpdump                 # tests: capture lo to check that secure DDS frames are not in clear
   libxxhash-dev           # XXH3-64 checksums of weight-snapshot chunks (header-only use)
   libopencv-dev           # cv::Mat + imgproc; videoio for video containers other than MJPG AVI
   libpng-dev libtiff-dev libjpeg-dev # image files (colon3r::data reads and writes them itself)

@@ -8,7 +8,7 @@
 #
 #   -o OUT      output directory (default deploy/security/out, ignored by git: never commit keys)
 #   -d DOMAINS  DDS domain ids the governance and permissions cover: "0" (default) or a range
-#               "0-9"; every node of a run uses the same domain id (deploy/README.md)
+#               "0-9", at most 230; every node of a run uses the same domain id (deploy/README.md)
 #   -v DAYS     validity of the identity certificates and the grants (default 365; CAs: 10 years)
 #   -n ORG      organisation in the subject names (default "Colon3R Test")
 #   -O          open permissions: every identity may publish and subscribe every topic (bring-up,
@@ -67,6 +67,11 @@ elif [[ "$domains" =~ ^([0-9]+)-([0-9]+)$ ]] && (( BASH_REMATCH[1] <= BASH_REMAT
 else
   echo "make_test_pki: -d wants a domain id or a range MIN-MAX, not '$domains'" >&2; exit 2
 fi
+# Cyclone's governance / permissions parser refuses a domain id above 230 (the DDS maximum):
+# participant creation then fails with "Can not parse governance file".
+for d in ${domains//-/ }; do
+  (( d <= 230 )) || { echo "make_test_pki: -d $domains: domain ids go up to 230" >&2; exit 2; }
+done
 [[ "$org" =~ ^[A-Za-z0-9\ ._-]+$ ]] || { echo "make_test_pki: -n: letters, digits, space . _ - only" >&2; exit 2; }
 
 if [[ "$force" == 1 && -d "$out" ]]; then
@@ -153,27 +158,30 @@ sign_if_changed() {  # tmp-content target.xml target.p7s
   log "signed $p7s"
 }
 
-# Topics each service writes / reads (SERVICES.md §3). Patterns are fnmatch expressions matched
-# against the DDS topic names; "*Name*" accepts whatever prefix the transport puts in front of the
-# type name. Every service also writes its heartbeat / health and reads the run manifest.
-# Keep these lists in step with libs/transport's topic table.
-COMMON_PUB="*Heartbeat* *ServiceHealth* *Health*"
-COMMON_SUB="*RunManifest* *Heartbeat*"
+# Topics each service writes / reads: the exact DDS topic names of libs/transport's
+# colon3r/transport/names.hpp (and services/common's kRunManifestTopic), as the services create
+# their writers and readers (services/*/…_service.cpp, services/common/src/runtime.cpp). An exact
+# name, not a "*Name*" pattern: a renamed or new topic is then refused loudly instead of being
+# granted by accident; `ctest -R security` checks that every topic of names.hpp is granted to a
+# writer and a reader. Every service writes its heartbeat (HEARTBEAT_PUB); monitor (also the
+# identity of `colon3r launch`'s own participant) only reads.
+HEARTBEAT_PUB="colon3r/Heartbeat"
 declare -A PUB SUB
-PUB[ingest]="*SourceWindow* *TargetWindow* *Frame* *RunManifest*"
-SUB[ingest]="*Request*"
-PUB[teacher]="*TeacherPrediction* *Reconstruction*"
-SUB[teacher]="*TargetWindow* *TeacherWeights* *StudentWeights* *GateDecision* *Request*"
-PUB[reliability]="*ReliabilityMap*"
-SUB[reliability]="*TargetWindow* *TeacherPrediction* *Request*"
-PUB[student]="*GateStats* *TeacherWeights* *StudentWeights* *Reconstruction* *Request*"
-SUB[student]="*SourceWindow* *TargetWindow* *TeacherPrediction* *ReliabilityMap* *GateDecision* *GateState*"
-PUB[gate]="*GateDecision* *GateLog* *GateState*"
-SUB[gate]="*GateStats* *GateState*"
-PUB[mapper]="*MapSummary*"
-SUB[mapper]="*TeacherPrediction* *Reconstruction* *TargetWindow*"
+PUB[ingest]="colon3r/SourceWindow colon3r/TargetWindow colon3r/LiveWindow colon3r/RunManifest"
+SUB[ingest]="colon3r/Control"
+PUB[teacher]="colon3r/TeacherPrediction colon3r/TeacherWeightsRequest"
+SUB[teacher]="colon3r/TargetWindow colon3r/TeacherWeightsManifest colon3r/TeacherWeightsChunk colon3r/Control"
+PUB[reliability]="colon3r/ReliabilityMap"
+SUB[reliability]="colon3r/TargetWindow colon3r/TeacherPrediction colon3r/Control"
+# The trainer: its weights and statistics, and the Control commands that pace the run.
+PUB[student]="colon3r/GateStats colon3r/TeacherWeightsManifest colon3r/TeacherWeightsChunk colon3r/Control"
+SUB[student]="colon3r/SourceWindow colon3r/TargetWindow colon3r/ReliabilityMap colon3r/GateDecision colon3r/RunManifest colon3r/Heartbeat colon3r/TeacherWeightsRequest"
+PUB[gate]="colon3r/GateDecision colon3r/GateLog"
+SUB[gate]="colon3r/GateStats colon3r/Control colon3r/Heartbeat colon3r/MapSummary"
+PUB[mapper]="colon3r/MapSummary colon3r/TeacherWeightsRequest"
+SUB[mapper]="colon3r/LiveWindow colon3r/TeacherWeightsManifest colon3r/TeacherWeightsChunk colon3r/Control"
 PUB[monitor]=""
-SUB[monitor]="*GateLog* *GateStats* *GateDecision* *MapSummary* *ServiceHealth* *Health*"
+SUB[monitor]="colon3r/Heartbeat colon3r/GateLog colon3r/GateStats colon3r/GateDecision colon3r/MapSummary"
 
 topics_xml() {  # patterns...
   local t
@@ -224,7 +232,8 @@ permissions_xml() {  # identity not_before not_after
   if [[ "$open_topics" == 1 ]]; then
     pub="*"; sub="*"
   else
-    pub="${PUB[$id]} $COMMON_PUB"; sub="${SUB[$id]} $COMMON_SUB"
+    pub="${PUB[$id]}"; sub="${SUB[$id]}"
+    [[ "$id" == monitor ]] || pub="$pub $HEARTBEAT_PUB"
   fi
   cat <<EOF
 <?xml version="1.0" encoding="UTF-8"?>

@@ -130,9 +130,12 @@ class ServicesTest : public ::testing::Test {
   static std::string Theta0() { return root_ + "/theta0.safetensors"; }
 
   // The tiny configuration of every run here (the gate's dashboard on any free port); `pipeline`
-  // is appended inside `pipeline { }`.
+  // is appended inside `pipeline { }`; `profile` is pipeline.profile ("" = CYCLONEDDS_URI).
   static void WriteConfig(const std::string& path, const std::string& run_dir, uint32_t domain,
-                          const std::string& pipeline) {
+                          const std::string& pipeline,
+                          const std::string& profile = std::string(COLON3R_SOURCE_DIR) +
+                                                       "/deploy/cyclonedds/loopback.xml",
+                          int updates = kUpdates) {
     const std::string data = root_ + "/data";
     std::ofstream out(path);
     out << "logging { level: \"warn\" }\nseed: 3\nwindow { frames: 4 }\n"
@@ -140,23 +143,26 @@ class ServicesTest : public ::testing::Test {
         << "source { updates: 2 optimizer { peak_lr: 1e-3 warmup_updates: 1 } }\n"
         << "optimizer { peak_lr: 3e-4 warmup_updates: 2 }\n"
         << "lora { rank: 4 alpha: 4 last_global_blocks: 4 }\n"
-        << "adaptation { updates: " << kUpdates << " source_microbatches: 2 mode: \"colon3r\"\n"
+        << "adaptation { updates: " << updates << " source_microbatches: 2 mode: \"colon3r\"\n"
         << "  gate { hold_updates: 3 ema_momentum: 0.9 tau_sup: 0.01 } }\n"
         << "data {\n  source { format: \"c3vd\" root: \"" << data << "/phantom\" }\n"
         << "  source { format: \"simcol3d\" root: \"" << data << "/synthetic\" }\n"
         << "  target { format: \"video\" root: \"" << data << "/invivo\" }\n}\n"
         << "run { dir: \"" << run_dir << "\" checkpoint_every: 3 threads: 1 }\n"
-        << "pipeline { domain_id: " << domain << " profile: \"" << COLON3R_SOURCE_DIR
-        << "/deploy/cyclonedds/loopback.xml\" request_timeout_s: 2 restart_backoff_s: 0.2 "
+        << "pipeline { domain_id: " << domain << " profile: \"" << profile
+        << "\" request_timeout_s: 2 restart_backoff_s: 0.2 "
         << "dashboard { port: 0 } "  // any free port: tests run in parallel
         << pipeline << " }\n";
   }
 
   // A run directory and config for one test.
-  std::string Prepare(const std::string& name, int salt, const std::string& pipeline = "") {
+  std::string Prepare(const std::string& name, int salt, const std::string& pipeline = "",
+                      const std::string& profile = std::string(COLON3R_SOURCE_DIR) +
+                                                   "/deploy/cyclonedds/loopback.xml",
+                      int updates = kUpdates) {
     run_dir_ = dir_.File(name);
     config_ = dir_.File(name + ".pbtxt");
-    WriteConfig(config_, run_dir_, Domain(salt), pipeline);
+    WriteConfig(config_, run_dir_, Domain(salt), pipeline, profile, updates);
     return config_;
   }
 

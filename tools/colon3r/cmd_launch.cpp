@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <map>
 #include <mutex>
@@ -58,6 +59,19 @@ Result<config::Colon3rConfig> LoadWithOverrides(const Flags& flags) {
   return config;
 }
 
+// The DDS Security identity (deploy/cyclonedds/secure.xml: ${COLON3R_DDS_IDENTITY}, a folder of
+// deploy/security/make_test_pki.sh's PKI) of every service process launch starts; a child's value
+// replaces an inherited one. Without secure.xml in the profile nothing reads it.
+constexpr char kIdentityEnv[] = "COLON3R_DDS_IDENTITY";
+// The identity of launch's and monitor's own participant, unless COLON3R_DDS_IDENTITY names
+// another: they only read (heartbeats; the gate log and statistics), as its permissions allow.
+constexpr char kObserverIdentity[] = "monitor";
+
+// Gives this process the observer identity when the environment names none. Called before any
+// participant (Cyclone expands ${COLON3R_DDS_IDENTITY} when the domain is created) and before any
+// thread that could read the environment concurrently.
+void DefaultObserverIdentity() { setenv(kIdentityEnv, kObserverIdentity, /*overwrite=*/0); }
+
 Result<transport::Participant> Join(const config::Colon3rConfig& config, const std::string& run_id,
                                     const std::string& name) {
   transport::ParticipantOptions po;
@@ -97,10 +111,11 @@ Status RunLaunch(const Flags& flags) {
       continue;
     }
     children.push_back({name, ServiceDir() + "/colon3r-" + name, args,
-                        (log_dir / (name + ".log")).string()});
+                        (log_dir / (name + ".log")).string(), {{kIdentityEnv, name}}});
   }
 
   // Readiness: the heartbeat of each child's own process.
+  DefaultObserverIdentity();
   ASSIGN_OR_RETURN(transport::Participant participant, Join(config, run_id, "colon3r-launch"));
   ASSIGN_OR_RETURN(auto beats, transport::Reader<transport::HeartbeatMsg>::Create(
                                    participant, transport::kHeartbeatTopic,
@@ -127,9 +142,10 @@ Status RunLaunch(const Flags& flags) {
   sa.sa_handler = OnSignal;
   sigaction(SIGTERM, &sa, nullptr);
   sigaction(SIGINT, &sa, nullptr);
-  log->info("launch run_id={} mode={} adapt_mode={} services={} run_dir={}", run_id,
-            config.pipeline().mode(), config.adaptation().mode(), children.size(),
-            run_dir.string());
+  log->info("launch run_id={} mode={} adapt_mode={} services={} run_dir={} dds_identity={} "
+            "(services: their own names)",
+            run_id, config.pipeline().mode(), config.adaptation().mode(), children.size(),
+            run_dir.string(), std::getenv(kIdentityEnv));
   const auto t0 = std::chrono::steady_clock::now();
   service::Supervisor supervisor(std::move(children), so, ready);
   RETURN_IF_ERROR(supervisor.Run(g_stop));
@@ -158,6 +174,7 @@ Status RunMonitor(const Flags& flags) {
   const std::string run_id = flags.Has("run-id") ? flags.Get("run-id") : service::DefaultRunId(config);
   const bool once = flags.GetSwitch("once"), json = flags.GetSwitch("json");
   ASSIGN_OR_RETURN(const double wait_s, flags.GetDouble("wait"));
+  DefaultObserverIdentity();
   ASSIGN_OR_RETURN(transport::Participant participant, Join(config, run_id, "colon3r-monitor"));
   using transport::QosClass;
   ASSIGN_OR_RETURN(auto beats, transport::Reader<transport::HeartbeatMsg>::Create(

@@ -27,6 +27,8 @@ Status DdsError(const std::string& what, dds_return_t rc) {
     case DDS_RETCODE_ALREADY_DELETED:
     case DDS_RETCODE_NOT_ENABLED:
     case DDS_RETCODE_ILLEGAL_OPERATION:
+    // DDS Security: the participant's signed permissions do not grant the topic (no retry helps).
+    case DDS_RETCODE_NOT_ALLOWED_BY_SECURITY:
       return FailedPreconditionError(std::move(message));
     case DDS_RETCODE_UNSUPPORTED:
       return UnimplementedError(std::move(message));

@@ -2,6 +2,9 @@
 
 #include <unistd.h>
 
+#include <algorithm>
+#include <cstdlib>
+#include <filesystem>
 #include <map>
 #include <mutex>
 
@@ -31,6 +34,30 @@ std::map<uint32_t, DomainEntry>& Domains() {
   return domains;
 }
 
+// The configuration string of dds_create_domain for ParticipantOptions::profile_xml_path: one
+// file's content, or for a comma-separated list the files' URIs (Cyclone merges them in order, as
+// for CYCLONEDDS_URI), each checked readable first so that the error names the file.
+Result<std::string> DomainConfig(const std::string& profiles) {
+  if (profiles.find(',') == std::string::npos) return ReadFileToString(profiles);
+  std::string config;
+  size_t begin = 0;
+  while (begin <= profiles.size()) {
+    const size_t end = std::min(profiles.find(',', begin), profiles.size());
+    const std::string path = profiles.substr(begin, end - begin);
+    if (path.empty()) {
+      return InvalidArgumentError("ParticipantOptions.profile_xml_path '" + profiles +
+                                  "': empty file name in the comma-separated list");
+    }
+    RETURN_IF_ERROR(ReadFileToString(path).status());
+    std::error_code ec;
+    const std::filesystem::path absolute = std::filesystem::absolute(path, ec);
+    if (ec) return IoError("profile '" + path + "': " + ec.message());
+    config += (config.empty() ? "file://" : ",file://") + absolute.string();
+    begin = end + 1;
+  }
+  return config;
+}
+
 // The domain entity of `options`, created from its profile when needed; null when the domain is
 // Cyclone's implicit one (no profile), which Cyclone deletes with its last participant.
 Result<std::shared_ptr<EntityRef>> AcquireDomain(const ParticipantOptions& options) {
@@ -46,7 +73,13 @@ Result<std::shared_ptr<EntityRef>> AcquireDomain(const ParticipantOptions& optio
     return existing;
   }
   if (options.profile_xml_path.empty()) return std::shared_ptr<EntityRef>();
-  ASSIGN_OR_RETURN(std::string xml, ReadFileToString(options.profile_xml_path));
+  ASSIGN_OR_RETURN(std::string xml, DomainConfig(options.profile_xml_path));
+  if (const char* uri = std::getenv("CYCLONEDDS_URI"); uri != nullptr && *uri != '\0') {
+    GetLogger("transport")
+        ->warn("domain {}: CYCLONEDDS_URI='{}' is ignored, the profile '{}' is used instead "
+               "(an empty profile, pipeline.profile \"\", lets CYCLONEDDS_URI apply)",
+               options.domain_id, uri, options.profile_xml_path);
+  }
   const std::string what = "dds_create_domain(domain " + std::to_string(options.domain_id) +
                            ", profile " + options.profile_xml_path + ")";
   const dds_entity_t domain = dds_create_domain(options.domain_id, xml.c_str());

@@ -25,9 +25,13 @@ struct ParticipantOptions {
   uint32_t domain_id = 0;
   // A Cyclone XML profile (deploy/cyclonedds/*.xml). "" = the configuration of the CYCLONEDDS_URI
   // environment variable, or Cyclone's defaults. When set, the file is read and the domain created
-  // from its content (dds_create_domain), so a process (or a test) needs no environment variable.
-  // Within one process a domain id has one configuration: a second Participant of the same id
-  // shares the first one's domain and must name the same profile (or "").
+  // from its content (dds_create_domain), so a process (or a test) needs no environment variable;
+  // CYCLONEDDS_URI is then ignored (logged at warn when set). Several files separated by commas,
+  // later ones adding to / overriding earlier ones as in CYCLONEDDS_URI, e.g.
+  //   "deploy/cyclonedds/loopback.xml,deploy/cyclonedds/secure.xml"
+  // (DDS Security: the process also needs COLON3R_DDS_IDENTITY, see secure.xml). Within one
+  // process a domain id has one configuration: a second Participant of the same id shares the
+  // first one's domain and must name the same profile (or "").
   std::string profile_xml_path;
   // Stamped into the participant's user data ("run_id=...;service=...") for discovery tools.
   std::string run_id;
@@ -41,9 +45,12 @@ struct ParticipantOptions {
 // Move-only RAII owner of a dds participant (see the lifetime note above).
 class Participant {
  public:
-  // Errors: InvalidArgument (options), NotFound / IoError (profile not readable), or the failing
-  // call (dds_create_domain / dds_create_participant) with dds_strretcode, e.g.
+  // Errors: InvalidArgument (options), NotFound / IoError (a profile file not readable), or the
+  // failing call (dds_create_domain / dds_create_participant) with dds_strretcode, e.g.
   //   "dds_create_domain(domain 42, profile deploy/cyclonedds/loopback.xml): Error (rc -1)".
+  // With DDS Security a missing or invalid certificate, key or signed document fails
+  // dds_create_participant (Cyclone logs which one); a topic the permissions do not grant fails
+  // the Writer / Reader (topic.hpp) with FailedPrecondition "... Not Allowed By Security (rc -15)".
   static Result<Participant> Create(const ParticipantOptions& options);
 
   Participant(Participant&&) noexcept = default;

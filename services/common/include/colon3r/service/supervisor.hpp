@@ -14,6 +14,7 @@
 #include <functional>
 #include <set>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "colon3r/core/status.hpp"
@@ -25,6 +26,9 @@ struct ChildSpec {
   std::string binary;            // path of colon3r-teacher
   std::vector<std::string> args; // argv[1..]
   std::string log_path;          // appended to
+  // Set in the child's environment on top of the supervisor's, replacing an inherited variable of
+  // the same name (e.g. COLON3R_DDS_IDENTITY, the DDS Security identity of the service).
+  std::vector<std::pair<std::string, std::string>> env;
 };
 
 struct SupervisorOptions {
