@@ -427,6 +427,7 @@ bool TcpdumpInstalled() {
 struct WireCapture {
   std::string pcap;       // the captured bytes
   bool delivered = false; // the reader peer got the frame (so it crossed the wire)
+  std::string tcpdump_log;  // its stderr: "N packets dropped by kernel", ...
 };
 
 // One frame from this process (identity ingest, or plain) to a reader peer process (teacher, or
@@ -448,13 +449,17 @@ void CaptureOneFrame(const std::string& identity, const std::string& reader_iden
   ASSERT_TRUE(reader.started());
   WriteUntil(writer, [&] { return reader.Exited().has_value(); }, kDeliveryTimeout);
   out->delivered = reader.WaitForExit(std::chrono::seconds(1)) == kPeerReceived;
-  // Give the last datagrams (acknowledgements, the writer's retransmits) time to be captured.
+  // A few more windows while the reader's participant still counts as matched (its lease runs),
+  // so that a datagram the kernel dropped from the capture buffer under load does not decide.
+  int more = 0;
+  WriteUntil(writer, [&] { return ++more > 5; }, std::chrono::seconds(2));
   std::this_thread::sleep_for(std::chrono::milliseconds(300));
   ASSERT_TRUE(capture.Stop()) << "tcpdump did not stop cleanly: " << capture.Log();
   std::ifstream in(dir.File(name + ".pcap"), std::ios::binary);
   std::ostringstream bytes;
   bytes << in.rdbuf();
   out->pcap = bytes.str();
+  out->tcpdump_log = capture.Log();
 }
 
 TEST(DdsSecurity, NoFrameBytesAppearInClearOnTheWireButDoWithoutSecurity) {
@@ -474,7 +479,8 @@ TEST(DdsSecurity, NoFrameBytesAppearInClearOnTheWireButDoWithoutSecurity) {
   // The control: the capture sees the frame's bytes when nothing protects them.
   ASSERT_NE(plain.pcap.find(needle), std::string::npos)
       << "the frame's bytes are not in the capture of the plain run (" << plain.pcap.size()
-      << " bytes): the capture does not see the traffic, so the secure run proves nothing";
+      << " bytes): the capture does not see the traffic, so the secure run proves nothing; "
+      << "tcpdump said: " << plain.tcpdump_log;
 
   WireCapture secure;
   ASSERT_NO_FATAL_FAILURE(CaptureOneFrame("ingest", "teacher", pki, dir, &secure));

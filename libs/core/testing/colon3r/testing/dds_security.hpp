@@ -16,8 +16,8 @@ namespace colon3r::testing {
 
 // <build>/test-data/dds-pki: the test PKI for every domain id the tests use (0-230: Cyclone
 // refuses higher ids in a governance), with the per-service permissions (not -O). Made on first
-// use and brought up to date by a rerun of the script (idempotent: keys kept, changed documents
-// re-signed), under a file lock because ctest runs tests in parallel. Returns "" and sets `error`
+// use and brought up to date by a rerun of the script when it changed (idempotent: keys kept,
+// changed documents re-signed), under a file lock because ctest runs tests in parallel. Returns "" and sets `error`
 // when the script fails.
 inline std::string TestPkiDir(std::string* error) {
   const std::string dir = std::string(COLON3R_BINARY_DIR) + "/test-data/dds-pki";
@@ -29,10 +29,18 @@ inline std::string TestPkiDir(std::string* error) {
     if (lock >= 0) ::close(lock);
     return "";
   }
+  // The script that made the PKI, kept beside it: an unchanged script need not run again.
+  const std::string script = std::string(COLON3R_SOURCE_DIR) + "/deploy/security/make_test_pki.sh";
+  if (RunCommand("cmp -s '" + script + "' '" + dir + "/.made-by.sh'").exit_code == 0) {
+    ::flock(lock, LOCK_UN);
+    ::close(lock);
+    return dir;
+  }
   const CommandResult made = RunCommand("'" + std::string(COLON3R_SOURCE_DIR) +
                                             "/deploy/security/make_test_pki.sh' -o '" + dir +
                                             "' -d 0-230",
                                         /*merge_stderr=*/true);
+  if (made.exit_code == 0) (void)RunCommand("cp '" + script + "' '" + dir + "/.made-by.sh'");
   ::flock(lock, LOCK_UN);
   ::close(lock);
   if (made.exit_code != 0) {
