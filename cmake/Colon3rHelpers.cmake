@@ -30,7 +30,8 @@ function(colon3r_add_service name)
 endfunction()
 
 # colon3r_add_test(<lib> SOURCES ... DEPS ...): one gtest binary per library (<lib>_test), each
-# TEST registered with ctest. Tests find ../shared through COLON3R_SHARED_DIR.
+# TEST registered with ctest. Tests read their reference data from tests/fixtures/ through
+# COLON3R_SOURCE_DIR (COLON3R_FIXTURES_DIR overrides it).
 function(colon3r_add_test lib)
   cmake_parse_arguments(ARG "" "" "SOURCES;DEPS" ${ARGN})
   set(target ${lib}_test)

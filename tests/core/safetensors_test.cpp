@@ -20,7 +20,7 @@ using ::testing::AllOf;
 using ::testing::HasSubstr;
 
 std::string FixturePath(const std::string& name) {
-  return colon3r::testing::SharedDir() + "/fixtures/vggt-tiny/" + name;
+  return colon3r::testing::FixturesDir() + "/vggt-tiny/" + name;
 }
 
 // Builds a file by hand: header JSON text + raw data.

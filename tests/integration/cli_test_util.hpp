@@ -12,7 +12,7 @@ namespace colon3r::testing {
 inline std::string Cli(const std::string& args) { return std::string(COLON3R_CLI) + " " + args; }
 
 inline std::string TinyCheckpoint() {
-  return SharedDir() + "/fixtures/vggt-tiny/tiny_weights.safetensors";
+  return FixturesDir() + "/vggt-tiny/tiny_weights.safetensors";
 }
 
 }  // namespace colon3r::testing

@@ -21,7 +21,7 @@ namespace {
 using ::colon3r::testing::TempDir;
 
 std::string Fixture(const std::string& name) {
-  return colon3r::testing::SharedDir() + "/fixtures/vggt-tiny/" + name;
+  return colon3r::testing::FixturesDir() + "/vggt-tiny/" + name;
 }
 
 // Runs a command line; returns (exit code, stdout).

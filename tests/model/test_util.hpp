@@ -9,7 +9,7 @@
 
 namespace colon3r::model::test_util {
 
-inline std::string FixtureDir() { return colon3r::testing::SharedDir() + "/fixtures/vggt-tiny"; }
+inline std::string FixtureDir() { return colon3r::testing::FixturesDir() + "/vggt-tiny"; }
 inline std::string TinyWeightsPath() { return FixtureDir() + "/tiny_weights.safetensors"; }
 inline std::string TinyCasePath(const std::string& name) {
   return FixtureDir() + "/tiny_case_" + name + ".safetensors";

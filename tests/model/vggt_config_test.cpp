@@ -21,7 +21,7 @@ using ::colon3r::testing::StatusIs;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
 
-// The dimensions stated in shared/fixtures/vggt-tiny/README.md.
+// The dimensions stated in tests/fixtures/vggt-tiny/README.md.
 VggtConfig TinyFixtureDims() {
   VggtConfig c;
   c.img_size = 126;

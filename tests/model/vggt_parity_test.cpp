@@ -1,5 +1,5 @@
 // Parity of the LibTorch port with the official VGGT code on the tiny fixture
-// (shared/fixtures/vggt-tiny/README.md): both cases, float64 and float32, every output key.
+// (tests/fixtures/vggt-tiny/README.md): both cases, float64 and float32, every output key.
 #include <ATen/ATen.h>
 #include <c10/core/GradMode.h>
 

@@ -40,7 +40,7 @@ TEST(TensorIo, RoundTripsAtTensorsOfEveryDtype) {
 }
 
 TEST(TensorIo, ReadsTheVggtTinyWeightsByOfficialKeyNames) {
-  const std::string path = colon3r::testing::SharedDir() + "/fixtures/vggt-tiny/tiny_weights.safetensors";
+  const std::string path = colon3r::testing::FixturesDir() + "/vggt-tiny/tiny_weights.safetensors";
   ASSERT_OK_AND_ASSIGN(SafetensorsFile file, SafetensorsFile::Open(path));
   ASSERT_OK_AND_ASSIGN(at::Tensor camera_token, ReadTensor(file, "aggregator.camera_token", DType::kF64));
   EXPECT_EQ(camera_token.dim(), 4);

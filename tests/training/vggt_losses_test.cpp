@@ -43,7 +43,7 @@ struct FixtureCase {
 };
 
 std::string CasePath(const std::string& name) {
-  return colon3r::testing::SharedDir() + "/fixtures/vggt-tiny/tiny_case_" + name + ".safetensors";
+  return colon3r::testing::FixturesDir() + "/vggt-tiny/tiny_case_" + name + ".safetensors";
 }
 
 // Predictions and the official losses of `dtype` ("f64" / "f32"); the ground truth as stored

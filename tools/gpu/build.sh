@@ -57,10 +57,6 @@ if ! command -v protoc >/dev/null || ! [ -f /usr/include/google/protobuf/message
   export LD_LIBRARY_PATH=$PROTO_ROOT/usr/lib/x86_64-linux-gnu:$LD_LIBRARY_PATH
 fi
 
-if [ ! -d ../shared/fixtures ] && [ -d .deps/shared/fixtures ]; then
-  export COLON3R_SHARED_DIR=$PWD/.deps/shared
-fi
-
 TORCH_PREFIX=$(python3 -c 'import torch; print(torch.utils.cmake_prefix_path)')
 TORCH_VERSION=$(python3 -c 'import torch; print(torch.__version__)')
 echo "gpu/build: torch $TORCH_VERSION at $TORCH_PREFIX; nvcc $(nvcc --version | tail -1)"

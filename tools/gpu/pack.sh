@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # Run HERE (Debian 12): packs what the GPU machine lacks, to be carried there with the device
-# tool (carry: [".debs", ".deps/shared"]), both git-ignored:
+# tool (carry: [".debs"]), git-ignored:
 #  * .debs/: the Debian packages of GoogleTest, Cyclone DDS + iceoryx, OpenCV core + imgproc,
 #    libpng / libtiff / libjpeg with headers, cpp-httplib, nanoflann, tinygltf, and protobuf as a
 #    fallback (about 25 MiB);
 #    .debs/fallback/: runtime libraries the GPU machine's Ubuntu usually has already (X11 client,
-#    BLAS/LAPACK, TBB, compression); build.sh unpacks one only when ldconfig lacks its library;
-#  * .deps/shared/fixtures: a copy of ../shared/fixtures for the tests (about 17 MiB), since
-#    ../shared does not travel.
+#    BLAS/LAPACK, TBB, compression); build.sh unpacks one only when ldconfig lacks its library.
+# The test fixtures need no carrying: they are tracked in tests/fixtures/ (about 17 MiB) and
+# travel with the working tree.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 PACKAGES=(
@@ -34,9 +34,8 @@ FALLBACK=(
   libdeflate0 libjbig0 liblerc4 libwebp7 libzstd1 liblzma5
   libssl3 libbrotli1
 )
-rm -rf .debs .deps/shared/fixtures
-mkdir -p .debs/fallback .deps/shared
-cp -r ../shared/fixtures .deps/shared/
+rm -rf .debs
+mkdir -p .debs/fallback
 (cd .debs && apt-get download "${PACKAGES[@]}")
 (cd .debs/fallback && apt-get download "${FALLBACK[@]}")
-du -sh .debs .deps/shared
+du -sh .debs

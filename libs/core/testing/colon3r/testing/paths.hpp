@@ -1,4 +1,4 @@
-// Paths for tests: the shared fixtures beside the checkout and a fresh temporary directory.
+// Paths for tests: the reference fixtures in the source tree and a fresh temporary directory.
 #pragma once
 
 #include <gtest/gtest.h>
@@ -12,13 +12,17 @@
 
 namespace colon3r::testing {
 
-// ../shared of the source tree (COLON3R_SHARED_DIR overrides it).
-inline std::string SharedDir() {
-  if (const char* env = std::getenv("COLON3R_SHARED_DIR")) return env;
+// tests/fixtures of the source tree: the reference data the tests compare against (made by the
+// official implementations; tests/fixtures/*/README.md says where each came from). They travel
+// with the repository, so a clone needs nothing beside it. COLON3R_FIXTURES_DIR overrides the
+// folder (e.g. to try a test against other reference data).
+inline std::string FixturesDir() {
+  const char* env = std::getenv("COLON3R_FIXTURES_DIR");
+  if (env != nullptr && *env != '\0') return env;
 #ifdef COLON3R_SOURCE_DIR
-  return std::string(COLON3R_SOURCE_DIR) + "/../shared";
+  return std::string(COLON3R_SOURCE_DIR) + "/tests/fixtures";
 #else
-  return "../shared";
+  return "tests/fixtures";
 #endif
 }
 

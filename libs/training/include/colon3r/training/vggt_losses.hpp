@@ -5,7 +5,7 @@
 //             + w_point * (L_conf_point + L_reg_point + L_grad_point)
 //
 // ComputeVggtLosses reproduces the official MultitaskLoss value for value — on the tiny parity
-// fixture `shared/fixtures/vggt-tiny` bit for bit in float64 and within 1 ulp in float32 — with
+// fixture `tests/fixtures/vggt-tiny` bit for bit in float64 and within 1 ulp in float32 — with
 // its sanitising of NaN/Inf terms, its 0.98-quantile outlier filtering and its numerical quirks
 // (the ground-truth pose encoding is rounded to float32, as `extri_intri_to_pose_encoding` ends
 // with `.float()`). One deliberate difference, on by default and switchable: NaN in the spatial
