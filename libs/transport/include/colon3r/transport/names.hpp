@@ -10,16 +10,21 @@
 //   colon3r/ReliabilityMap         ReliabilityMsg   work
 //   colon3r/GateStats              GateStatsMsg     control    S_k, Delta_scale, losses, lr
 //   colon3r/GateDecision           GateDecisionMsg  control    the gate is the single writer
-//   colon3r/GateLog                GateDecisionMsg  control    the same decisions, for operators
+//   colon3r/GateLog                GateDecisionMsg  state      the same decisions, for operators
+//                                                              (a late monitor sees the last one)
 //   colon3r/TeacherWeightsManifest (internal)       state      SnapshotPublisher / Receiver
 //   colon3r/TeacherWeightsChunk    (internal)       state      keyed by chunk index
 //   colon3r/TeacherWeightsRequest  (internal)       control    re-requests of chunks
 //   colon3r/Heartbeat              HeartbeatMsg     status     keyed by service; liveliness 2 s
-//   colon3r/Control                ControlMsg       control    stop / checkpoint / ...
+//   colon3r/Control                ControlMsg       state      the trainer's "update k" requests
+//                                                              (a restarted service reads the
+//                                                              latest at once)
 //   colon3r/LiveWindow             WindowMsg        work       live frames formed into windows;
 //                                                              back-pressure reaches the frame
 //                                                              queue (drop-oldest), not capture
 //   colon3r/MapSummary             MapSummaryMsg    state      the mapper's latest summary
+//   colon3r/RunManifest            (services)       state      dataset sizes from ingest
+//                                                              (colon3r/service/runtime.hpp)
 //
 // colon3r/LiveWindow (colon3r-ingest's live path, services/ingest/live_ingest.hpp): a window has
 // update = 0, slot = 0, window_index = running number, sequence = source name, start = first frame
