@@ -33,9 +33,8 @@ class CliEvalTest : public ::testing::Test {
     if (RunCommand(Cli("help eval")).exit_code != 0) {
       GTEST_SKIP() << "this build has no `colon3r eval` (colon3r::pipeline not built)";
     }
-    if (!fs::is_regular_file(TinyCheckpoint())) {
-      GTEST_SKIP() << "missing fixture " << TinyCheckpoint();
-    }
+    // Tracked in tests/fixtures/: missing means a broken checkout, not an optional input.
+    ASSERT_TRUE(fs::is_regular_file(TinyCheckpoint())) << "missing fixture " << TinyCheckpoint();
     // 8 frames at 112 x 84: two 4-frame windows at the model's input size (no resizing).
     const CommandResult sim =
         RunCommand(Cli("simulate --domain synthetic --format video --frames 8 --seed 5 "

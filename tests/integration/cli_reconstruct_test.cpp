@@ -31,9 +31,8 @@ class CliReconstructTest : public ::testing::Test {
     if (RunCommand(Cli("help reconstruct")).exit_code != 0) {
       GTEST_SKIP() << "this build has no `colon3r reconstruct` (colon3r::mapping not built)";
     }
-    if (!fs::is_regular_file(TinyCheckpoint())) {
-      GTEST_SKIP() << "missing fixture " << TinyCheckpoint();
-    }
+    // Tracked in tests/fixtures/: missing means a broken checkout, not an optional input.
+    ASSERT_TRUE(fs::is_regular_file(TinyCheckpoint())) << "missing fixture " << TinyCheckpoint();
     Simulate("seq_a", 5);
     // 4-frame windows 2 frames apart: 8 frames give windows at 0, 2, 4.
     ASSERT_TRUE(WriteFileAtomically(config_,

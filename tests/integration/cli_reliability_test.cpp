@@ -136,8 +136,8 @@ TEST_F(CliReliabilityTest, StartPicksTheWindowAndConfigSetsTheOptions) {
 }
 
 TEST_F(CliReliabilityTest, TinyCheckpointCanBeTheTeacher) {
-  if (!fs::is_regular_file(TinyCheckpoint()))
-    GTEST_SKIP() << "missing fixture " << TinyCheckpoint();
+  // Tracked in tests/fixtures/: missing means a broken checkout, not an optional input.
+  ASSERT_TRUE(fs::is_regular_file(TinyCheckpoint())) << "missing fixture " << TinyCheckpoint();
   const std::string out = dir_.File("report");
   // A random model's field of view can be degenerate: the calibrated camera.
   const std::string args =
