@@ -152,7 +152,7 @@ bool FuzzSnapshot(ByteReader& r) {
     const uint64_t given = r.Int<uint64_t>();
     const std::string bytes = r.Bytes(kMaxData);
     c.data = at::empty({static_cast<int64_t>(bytes.size())}, at::kByte);
-    std::memcpy(c.data.data_ptr(), bytes.data(), bytes.size());
+    if (!bytes.empty()) std::memcpy(c.data.data_ptr(), bytes.data(), bytes.size());
     c.checksum = computed ? ChunkChecksum(bytes.data(), bytes.size()) : given;
   }
   const int given_checksums = r.Int<uint8_t>();
@@ -164,7 +164,9 @@ bool FuzzSnapshot(ByteReader& r) {
   } else {
     for (int i = given_checksums % 17; i > 0; --i) m.chunk_checksums.push_back(r.Int<uint64_t>());
   }
-  SnapshotAssembler assembler;
+  SnapshotAssembler::Options options;
+  options.max_total_bytes = 64 << 20;  // the fuzzer's malloc limit is 1 GiB
+  SnapshotAssembler assembler(options);
   const bool manifest_first = r.Int<uint8_t>() & 1;
   bool ok = !manifest_first || assembler.AddManifest(m).ok();
   for (const auto& c : chunks) ok = assembler.AddChunk(c).ok() && ok;

@@ -162,6 +162,13 @@ TEST(SnapshotAssembler, RejectsInconsistentManifestsAndChunkIndicesOutOfRange) {
   EXPECT_THAT(assembler.AddManifest(bad),
               StatusIs(StatusCode::kInvalidArgument,
                        HasSubstr("field entries[blocks.0.lora_a]: 2560 bytes for F32 [16,41]")));
+  // A total beyond the limit (here 2^64 - 1, which as a tensor size would be -1: found by the
+  // fuzzer) is refused before the assembly buffer is allocated.
+  bad = packed.manifest;
+  bad.total_bytes = ~uint64_t{0};
+  EXPECT_THAT(assembler.AddManifest(bad),
+              StatusIs(StatusCode::kInvalidArgument,
+                       HasSubstr("field total_bytes: 18446744073709551615 of snapshot")));
 
   ASSERT_OK(assembler.AddManifest(packed.manifest));
   WeightsChunkMsg beyond = packed.chunks[0];

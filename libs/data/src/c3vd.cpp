@@ -373,9 +373,10 @@ Result<geometry::ScaramuzzaParams> ParseC3vdIntrinsics(const std::string& text,
   for (const char* key : {"width", "height"}) {
     auto it = values.find(key);
     if (it == values.end()) return DataLossError(source + ": missing key '" + key + "'");
-    if (it->second != std::floor(it->second) || it->second < 1) {
+    if (it->second != std::floor(it->second) || it->second < 1 ||
+        it->second > static_cast<double>(kMaxImageSide)) {
       return DataLossError(source + ": key '" + key + "' = " + internal::FormatDouble(it->second) +
-                           ", expected a positive integer");
+                           ", expected an integer in [1, " + std::to_string(kMaxImageSide) + "]");
     }
   }
   p.width = static_cast<int64_t>(values["width"]);
@@ -383,6 +384,10 @@ Result<geometry::ScaramuzzaParams> ParseC3vdIntrinsics(const std::string& text,
   for (const auto& [key, field] : doubles) {
     auto it = values.find(key);
     if (it == values.end()) return DataLossError(source + ": missing key '" + key + "'");
+    if (!std::isfinite(it->second)) {
+      return DataLossError(source + ": key '" + key + "' = " + internal::FormatDouble(it->second) +
+                           ", expected a finite number");
+    }
     *field = it->second;
   }
   if (Status s = p.Validate(); !s.ok()) return DataLossError(source + ": " + s.message());

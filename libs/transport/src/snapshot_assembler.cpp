@@ -108,6 +108,11 @@ Result<PackedSnapshot> PackSnapshot(const WeightsSnapshot& snapshot, int64_t chu
 Status SnapshotAssembler::CheckManifest(const WeightsManifestMsg& m) const {
   const std::string where = "topic " + options_.manifest_topic + " field ";
   const std::string of = " of " + SnapshotName(m.id);
+  if (m.total_bytes > options_.max_total_bytes) {
+    return InvalidArgumentError(where + "total_bytes: " + std::to_string(m.total_bytes) + of +
+                                ", more than the limit of " +
+                                std::to_string(options_.max_total_bytes));
+  }
   if (m.total_bytes > 0 && m.chunk_bytes == 0) {
     return InvalidArgumentError(where + "chunk_bytes: 0" + of + " with total_bytes " +
                                 std::to_string(m.total_bytes));

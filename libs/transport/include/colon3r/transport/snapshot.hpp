@@ -116,11 +116,16 @@ class SnapshotPublisher {
 // the snapshot version, e.g.
 //   "topic colon3r/TeacherWeightsChunk field checksum: chunk 3 of snapshot version 5 (update 12):
 //    XXH3 0x1234 of the data, expected 0xabcd"
+// A manifest may announce at most this many bytes (the assembly buffer is allocated when it
+// arrives): VGGT-1B in float32 is 4.7 GB; anything beyond 32 GiB is refused before allocating.
+inline constexpr uint64_t kMaxSnapshotBytes = uint64_t{32} << 30;
+
 class SnapshotAssembler {
  public:
   struct Options {
     std::string manifest_topic = kTeacherWeightsManifestTopic;  // named in messages only
     std::string chunk_topic = kTeacherWeightsChunkTopic;
+    uint64_t max_total_bytes = kMaxSnapshotBytes;  // larger manifests: InvalidArgument
   };
   SnapshotAssembler() : SnapshotAssembler(Options{}) {}
   explicit SnapshotAssembler(Options options) : options_(std::move(options)) {}
