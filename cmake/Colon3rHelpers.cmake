@@ -41,6 +41,8 @@ function(colon3r_add_test lib)
     COLON3R_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     COLON3R_BINARY_DIR="${CMAKE_BINARY_DIR}")
   set_target_properties(${target} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
-  gtest_discover_tests(${target} DISCOVERY_MODE PRE_TEST TEST_PREFIX "${lib}."
+  # DISCOVERY_TIMEOUT: listing the tests starts LibTorch and Cyclone DDS, which under the
+  # sanitizers on a loaded 2-core machine takes longer than CMake's default 5 s.
+  gtest_discover_tests(${target} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 120 TEST_PREFIX "${lib}."
     PROPERTIES ENVIRONMENT "COLON3R_LOG_LEVEL=warn")
 endfunction()

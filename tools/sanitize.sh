@@ -33,12 +33,17 @@ if [ "${1:-}" != --tsan-only ]; then
   configure "$B" address,undefined -DCOLON3R_FUZZ=ON
   [ "${1:-}" = --configure-only ] && exit 0
   ninja -C "$B" core_test data_test transport_test fuzz_replay
-  ASAN_OPTIONS=detect_leaks=1:strict_string_checks=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+  # OpenCV's GStreamer and gPhoto2 capture backends probe USB devices when a video is opened and
+  # keep what they allocate (tools/lsan.supp); the tests need neither backend.
+  OPENCV_VIDEOIO_PRIORITY_GSTREAMER=0 OPENCV_VIDEOIO_PRIORITY_GPHOTO2=0 \
+  ASAN_OPTIONS=detect_leaks=1:strict_string_checks=1 LSAN_OPTIONS="suppressions=$PWD/tools/lsan.supp" \
+  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     ctest --test-dir "$B" --output-on-failure -j "$(nproc)" --timeout 900 -R '^(core|data|transport|fuzz)\.'
 fi
 if [ "${1:-}" != --asan-only ]; then
   configure "$T" thread
   ninja -C "$T" data_test transport_test
+  OPENCV_VIDEOIO_PRIORITY_GSTREAMER=0 OPENCV_VIDEOIO_PRIORITY_GPHOTO2=0 \
   TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 suppressions=$PWD/tools/tsan.supp" \
     ctest --test-dir "$T" --output-on-failure -j "$(nproc)" --timeout 900 -R '^(data|transport)\.'
 fi

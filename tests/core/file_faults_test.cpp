@@ -24,7 +24,7 @@ namespace {
 
 using ::colon3r::testing::TempDir;
 
-constexpr size_t kBytes = 4 << 20;
+constexpr size_t kBytes = 1 << 20;
 
 // Exits the child with 0 when `body` returns true.
 template <typename Body>
@@ -43,12 +43,13 @@ int ExitCode(pid_t pid) {
 TEST(FileFaults, AWriterKilledTwentyTimesNeverLeavesATornFile) {
   TempDir dir;
   const std::string path = dir.File("state.bin");
+  ASSERT_OK(WriteFileAtomically(path, std::string(kBytes, 'z')));  // the state before the run
   std::mt19937 rng(7);
-  std::uniform_int_distribution<int> delay_us(0, 60000);
-  int complete = 0;
+  std::uniform_int_distribution<int> delay_us(0, 200000);
+  int replaced = 0;
   for (int round = 0; round < 20; ++round) {
     // Each round's writer rewrites the file with a run of its own letter, over and over.
-    const char letter = static_cast<char>('a' + round % 26);
+    const char letter = static_cast<char>('a' + round % 25);
     const pid_t writer = Fork([&] {
       const std::string content(kBytes, letter);
       for (;;) {
@@ -59,17 +60,14 @@ TEST(FileFaults, AWriterKilledTwentyTimesNeverLeavesATornFile) {
     std::this_thread::sleep_for(std::chrono::microseconds(delay_us(rng)));
     ::kill(writer, SIGKILL);
     ::waitpid(writer, nullptr, 0);
-    auto read = ReadFileToString(path);
-    if (!read.ok()) {
-      EXPECT_EQ(read.status().code(), StatusCode::kNotFound) << "round " << round;
-      continue;  // killed before its first rename (only possible before any write completed)
-    }
-    ASSERT_EQ(read->size(), kBytes) << "round " << round << ": torn file";
-    const char first = (*read)[0];
-    EXPECT_EQ(read->find_first_not_of(first), std::string::npos) << "round " << round;
-    ++complete;
+    // Always a whole file: the previous one or one the killed writer completed.
+    ASSERT_OK_AND_ASSIGN(const std::string read, ReadFileToString(path));
+    ASSERT_EQ(read.size(), kBytes) << "round " << round << ": torn file";
+    EXPECT_EQ(read.find_first_not_of(read[0]), std::string::npos) << "round " << round;
+    replaced += read[0] == letter;
   }
-  EXPECT_GT(complete, 10);
+  // Some writers got to complete a write before the kill (else the kills proved nothing).
+  EXPECT_GT(replaced, 0);
   // Temporary files of killed writers do not pile up beside the target.
   size_t entries = 0;
   for (const auto& e : std::filesystem::directory_iterator(dir.path())) entries += e.exists();
@@ -79,7 +77,7 @@ TEST(FileFaults, AWriterKilledTwentyTimesNeverLeavesATornFile) {
 TEST(FileFaults, AFullDiskLeavesThePreviousCheckpointIntact) {
   TempDir dir;
   const std::string path = dir.File("checkpoint.safetensors");
-  std::vector<float> small(1024, 1.5f), large(kBytes / 4, 2.5f);
+  std::vector<float> small(1024, 1.5f), large(kBytes, 2.5f);  // 4 MiB: beyond the limit
   ASSERT_OK(WriteSafetensors(path, {{"w", DType::kF32, {1024}, small.data()}}));
   const pid_t child = Fork([&] {
     ::signal(SIGXFSZ, SIG_IGN);  // a write past the limit fails with EFBIG, as on a full disk

@@ -245,6 +245,12 @@ TEST(Liveliness, TwentyMegabyteWindowCrossesProcessesAndComesBackBitExact) {
   EXPECT_EQ(peer.WaitForExit(std::chrono::seconds(20)), 0);
 }
 
+#if defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define COLON3R_UNDER_ASAN 1
+#endif
+#endif
+
 // Resident memory of this process in bytes (VmRSS), 0 when unknown.
 int64_t ResidentBytes() {
   std::ifstream status("/proc/self/status");
@@ -264,6 +270,10 @@ int64_t ResidentBytes() {
 // does not take: the subscriber's memory stays bounded by the work class's resource limit (the
 // writer is held back, nothing piles up), no sample is lost, and the flow resumes once it takes.
 TEST(Load, AFloodingPublisherDoesNotGrowASubscriberThatIsNotTaking) {
+#if defined(__SANITIZE_ADDRESS__) || defined(COLON3R_UNDER_ASAN)
+  GTEST_SKIP() << "under AddressSanitizer freed memory stays in its quarantine: the resident size "
+                  "says nothing about what the reader holds (the ordinary build runs this test)";
+#endif
   const uint32_t domain = UniqueDomainId();
   ASSERT_OK_AND_ASSIGN(auto participant, Participant::Create(TestOptions(domain, "subscriber")));
   ASSERT_OK_AND_ASSIGN(auto reader,
