@@ -79,6 +79,12 @@ TEST(Config, DeviceNamesAreCheckedWhenTheFileIsRead) {
   }
   EXPECT_FALSE(LoadText(dir, "run { device: \"cuda:64\" }\n", &c).ok());
   EXPECT_FALSE(LoadText(dir, "run { device: \"cuda:\" }\n", &c).ok());
+  ASSERT_OK_AND_ASSIGN(const DeviceName card, ParseDeviceName("cuda:7", "--device"));
+  EXPECT_TRUE(card.cuda);
+  EXPECT_EQ(card.index, 7);
+  EXPECT_THAT(ParseDeviceName("cuda:-1", "--device").status(),
+              StatusIs(StatusCode::kInvalidArgument,
+                       HasSubstr("--device = \"cuda:-1\": expected cpu, cuda or cuda:N")));
 }
 
 TEST(Config, WrongTypeNamesTheLine) {

@@ -19,8 +19,6 @@
 #include "colon3r/transport/waitset.hpp"
 #include "transport_testing.hpp"
 
-extern char** environ;
-
 namespace colon3r::transport {
 namespace {
 
@@ -35,56 +33,12 @@ constexpr char kEchoOut[] = "colon3r/test/EchoOut";
 constexpr char kFlood[] = "colon3r/test/Flood";
 constexpr int64_t kFloodSampleBytes = 1 << 20;
 
-// A child process running TransportPeer.DISABLED_Run in `mode`; SIGKILL'ed and reaped by the
-// destructor if still running.
-class PeerProcess {
+// A child process running TransportPeer.DISABLED_Run in `mode` (testing::SelfPeerProcess).
+class PeerProcess : public testing::SelfPeerProcess {
  public:
-  PeerProcess(const std::string& mode, uint32_t domain) {
-    char exe[4096];
-    const ssize_t n = ::readlink("/proc/self/exe", exe, sizeof(exe) - 1);
-    if (n <= 0) return;
-    exe[n] = '\0';
-    std::vector<std::string> env_strings;
-    for (char** e = environ; *e != nullptr; ++e) {
-      if (std::strncmp(*e, kPeerEnv, std::strlen(kPeerEnv)) != 0) env_strings.emplace_back(*e);
-    }
-    env_strings.push_back(std::string(kPeerEnv) + "=" + mode + " " + std::to_string(domain));
-    std::vector<char*> env;
-    for (std::string& s : env_strings) env.push_back(s.data());
-    env.push_back(nullptr);
-    std::string filter = "--gtest_filter=TransportPeer.DISABLED_Run";
-    std::string also = "--gtest_also_run_disabled_tests";
-    char* argv[] = {exe, filter.data(), also.data(), nullptr};
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    // gtest's own output of the child would interleave with ours; its log (stderr) stays.
-    posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
-    if (posix_spawn(&pid_, exe, &actions, nullptr, argv, env.data()) != 0) pid_ = -1;
-    posix_spawn_file_actions_destroy(&actions);
-  }
-  ~PeerProcess() { Kill(); }
-  PeerProcess(const PeerProcess&) = delete;
-  PeerProcess& operator=(const PeerProcess&) = delete;
-
-  bool started() const { return pid_ > 0; }
-  void Kill() {
-    if (pid_ <= 0) return;
-    ::kill(pid_, SIGKILL);
-    ::waitpid(pid_, nullptr, 0);
-    pid_ = -1;
-  }
-  // The exit code once it exited within `timeout`, -1 otherwise.
-  int WaitForExit(std::chrono::milliseconds timeout) {
-    int status = 0;
-    const bool exited =
-        WaitUntil([&] { return ::waitpid(pid_, &status, WNOHANG) == pid_; }, timeout);
-    if (!exited) return -1;
-    pid_ = -1;
-    return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  }
-
- private:
-  pid_t pid_ = -1;
+  PeerProcess(const std::string& mode, uint32_t domain)
+      : SelfPeerProcess("TransportPeer.DISABLED_Run",
+                        {std::string(kPeerEnv) + "=" + mode + " " + std::to_string(domain)}) {}
 };
 
 // The peer side. Modes: "heartbeat" (writes one heartbeat, then idles until killed), "echo"

@@ -24,8 +24,6 @@
 #include "colon3r/transport/topic.hpp"
 #include "transport_testing.hpp"
 
-extern char** environ;
-
 namespace colon3r::transport {
 namespace {
 
@@ -104,67 +102,16 @@ ParticipantOptions Options(uint32_t domain, const std::string& identity, const s
 // kPeerReceived or kPeerReceivedNothing after `seconds`) or "write" (writes PatternWindow
 // sequence = `identity` or "plain" every 100 ms for `seconds`), secure as `identity` or plain
 // when "". SIGKILL'ed and reaped by the destructor if still running.
-class SecurityPeer {
+class SecurityPeer : public testing::SelfPeerProcess {
  public:
   SecurityPeer(const std::string& role, uint32_t domain, const std::string& identity,
-               const std::string& pki, int seconds) {
-    char exe[4096];
-    const ssize_t n = ::readlink("/proc/self/exe", exe, sizeof(exe) - 1);
-    if (n <= 0) return;
-    exe[n] = '\0';
-    const std::vector<std::string> set = {
-        std::string(kPeerEnv) + "=" + role + " " + std::to_string(domain) + " " +
-            std::to_string(seconds) + " " + (identity.empty() ? "-" : identity),
-        std::string(kIdentityEnv) + "=" + (identity.empty() ? "unset" : identity),
-        std::string(kSecurityDirEnv) + "=" + pki};
-    std::vector<std::string> env_strings;
-    for (char** e = environ; *e != nullptr; ++e) {
-      const std::string entry(*e);
-      const bool replaced = std::any_of(set.begin(), set.end(), [&](const std::string& s) {
-        return entry.compare(0, s.find('=') + 1, s, 0, s.find('=') + 1) == 0;
-      });
-      if (!replaced) env_strings.push_back(entry);
-    }
-    env_strings.insert(env_strings.end(), set.begin(), set.end());
-    std::vector<char*> env;
-    for (std::string& s : env_strings) env.push_back(s.data());
-    env.push_back(nullptr);
-    std::string filter = "--gtest_filter=SecurityPeer.DISABLED_Run";
-    std::string also = "--gtest_also_run_disabled_tests";
-    char* argv[] = {exe, filter.data(), also.data(), nullptr};
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
-    if (posix_spawn(&pid_, exe, &actions, nullptr, argv, env.data()) != 0) pid_ = -1;
-    posix_spawn_file_actions_destroy(&actions);
-  }
-  ~SecurityPeer() {
-    if (pid_ <= 0) return;
-    ::kill(pid_, SIGKILL);
-    ::waitpid(pid_, nullptr, 0);
-  }
-  SecurityPeer(const SecurityPeer&) = delete;
-  SecurityPeer& operator=(const SecurityPeer&) = delete;
-
-  bool started() const { return pid_ > 0; }
-  // The exit code once it has exited (-1: not yet, or killed by a signal); does not block.
-  std::optional<int> Exited() {
-    if (pid_ <= 0) return exit_code_;
-    int status = 0;
-    if (::waitpid(pid_, &status, WNOHANG) != pid_) return std::nullopt;
-    pid_ = -1;
-    exit_code_ = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    return exit_code_;
-  }
-  // Waits up to `timeout` for the exit code; -1 when it did not exit.
-  int WaitForExit(std::chrono::milliseconds timeout) {
-    if (!WaitUntil([&] { return Exited().has_value(); }, timeout)) return -1;
-    return *Exited();
-  }
-
- private:
-  pid_t pid_ = -1;
-  std::optional<int> exit_code_;
+               const std::string& pki, int seconds)
+      : SelfPeerProcess(
+            "SecurityPeer.DISABLED_Run",
+            {std::string(kPeerEnv) + "=" + role + " " + std::to_string(domain) + " " +
+                 std::to_string(seconds) + " " + (identity.empty() ? "-" : identity),
+             std::string(kIdentityEnv) + "=" + (identity.empty() ? "unset" : identity),
+             std::string(kSecurityDirEnv) + "=" + pki}) {}
 };
 
 // The peer side (see SecurityPeer). Exits with its code directly: its result is the exit status.
@@ -473,8 +420,15 @@ TEST(DdsSecurity, NoFrameBytesAppearInClearOnTheWireButDoWithoutSecurity) {
   // 64 bytes of the pattern: a frame's bytes, not a coincidence of ciphertext or headers.
   const std::string needle = FramePattern().substr(0, 64);
 
+  // Each run up to 3 times: on a loaded machine a peer may start after the delivery timeout, or
+  // the kernel may drop datagrams from the capture buffer. That is the environment, not the
+  // property: a run that never works still fails, and the secure assertions below are checked on
+  // a run whose frame was delivered.
   WireCapture plain;
-  ASSERT_NO_FATAL_FAILURE(CaptureOneFrame("", "", pki, dir, &plain));
+  for (int attempt = 0; attempt < 3; ++attempt) {
+    ASSERT_NO_FATAL_FAILURE(CaptureOneFrame("", "", pki, dir, &plain));
+    if (plain.delivered && plain.pcap.find(needle) != std::string::npos) break;
+  }
   ASSERT_TRUE(plain.delivered) << "the plain reader got no frame: the control run failed";
   // The control: the capture sees the frame's bytes when nothing protects them.
   ASSERT_NE(plain.pcap.find(needle), std::string::npos)
@@ -483,7 +437,9 @@ TEST(DdsSecurity, NoFrameBytesAppearInClearOnTheWireButDoWithoutSecurity) {
       << "tcpdump said: " << plain.tcpdump_log;
 
   WireCapture secure;
-  ASSERT_NO_FATAL_FAILURE(CaptureOneFrame("ingest", "teacher", pki, dir, &secure));
+  for (int attempt = 0; attempt < 3 && !secure.delivered; ++attempt) {
+    ASSERT_NO_FATAL_FAILURE(CaptureOneFrame("ingest", "teacher", pki, dir, &secure));
+  }
   ASSERT_TRUE(secure.delivered) << "the secure reader (teacher) got no frame of ingest";
   EXPECT_GT(secure.pcap.size(), FramePattern().size())
       << "the secure capture holds less than one frame's size: it missed the traffic";

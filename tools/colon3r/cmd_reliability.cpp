@@ -144,17 +144,8 @@ Status ReportTimes(const Flags& flags, const data::WindowTensors& window, const 
   return WriteFileAtomically(flags.Get("json"), j.dump(2) + "\n").WithContext("--json");
 }
 
-Status RunReliability(const Flags& flags) {
-  auto log = GetLogger("reliability");
-  auto format = data::ResolveDatasetFormat(flags.Get("format"), flags.Get("data"));
-  if (!format.ok()) return format.status().WithContext("--format");
-  ASSIGN_OR_RETURN(const int64_t window_frames, flags.GetIntAtLeast("window-frames", 2));
-  const std::string intrinsics = flags.Get("intrinsics");
-  if (intrinsics != "predicted" && intrinsics != "calibrated") {
-    return InvalidArgumentError("--intrinsics '" + intrinsics +
-                                "': expected predicted or calibrated");
-  }
-
+// The `reliability` section of --config, or the defaults.
+Result<reliability::ReliabilityOptions> OptionsOf(const Flags& flags) {
   reliability::ReliabilityOptions options;
   if (flags.Has("config")) {
     config::Colon3rConfig config;
@@ -163,24 +154,20 @@ Status RunReliability(const Flags& flags) {
     options = reliability::ReliabilityOptions::FromConfig(config.reliability());
   }
   if (Status valid = options.Validate(); !valid.ok()) return valid.WithContext("--config");
+  return options;
+}
 
-  ASSIGN_OR_RETURN(const at::Device device, adaptation::ParseDevice(flags.Get("device"), "--device"));
-  ASSIGN_OR_RETURN(const int64_t repeat, flags.GetIntAtLeast("repeat", 0));
-  std::shared_ptr<model::Vggt> teacher_model, student_model;
-  if (flags.Has("teacher")) {
-    ASSIGN_OR_RETURN(teacher_model, LoadModel(flags, "teacher", device));
-  }
-  if (flags.Has("student")) {
-    ASSIGN_OR_RETURN(student_model, LoadModel(flags, "student", device));
-  }
-  const model::Vggt* first = teacher_model ? teacher_model.get() : student_model.get();
+// Input size and patch: --image-size, else the first model's, else VGGT's defaults; a multiple
+// of every given model's patch size.
+Result<data::PrepareOptions> PrepareOf(const Flags& flags, const model::Vggt* teacher,
+                                       const model::Vggt* student) {
+  const model::Vggt* first = teacher ? teacher : student;
   int64_t image_size = first ? first->config().img_size : data::PrepareOptions().image_size;
   if (flags.Has("image-size")) {
     ASSIGN_OR_RETURN(image_size, flags.GetIntAtLeast("image-size", 14));
   }
   const int64_t patch = first ? first->config().patch_size : data::PrepareOptions().patch_size;
-  for (const auto& [flag, m] :
-       {std::pair{"teacher", teacher_model.get()}, std::pair{"student", student_model.get()}}) {
+  for (const auto& [flag, m] : {std::pair{"teacher", teacher}, std::pair{"student", student}}) {
     if (m != nullptr && image_size % m->config().patch_size != 0) {
       return InvalidArgumentError("--image-size " + std::to_string(image_size) +
                                   ": must be a multiple of the --" + flag + " patch_size " +
@@ -194,75 +181,53 @@ Status RunReliability(const Flags& flags) {
   data::PrepareOptions prepare;
   prepare.image_size = static_cast<int>(image_size);
   prepare.patch_size = static_cast<int>(patch);
-  ASSIGN_OR_RETURN(const data::WindowTensors window,
-                   LoadTheWindow(flags, *format, window_frames, prepare));
+  return prepare;
+}
 
+struct TeacherSide {
   reliability::WindowGeometry geometry;
-  std::string teacher_name = "ground truth";
+  std::string name;  // what the teacher is, for the report
+};
+
+// The teacher's geometry: the model's prediction, or the window's ground truth; with
+// --intrinsics calibrated, the dataset's pinhole K.
+Result<TeacherSide> TeacherOf(const Flags& flags, const data::WindowTensors& window,
+                              model::Vggt* teacher_model, const at::Device& device) {
+  TeacherSide t{{}, "ground truth"};
   if (teacher_model) {
     ASSIGN_OR_RETURN(const pipeline::PredictionTensors p,
                      Predict(*teacher_model, window, device, "teacher"));
-    geometry.depth = p.depth;
-    geometry.depth_conf = p.depth_conf;
-    geometry.extrinsics = p.extrinsics;
-    geometry.intrinsics = p.intrinsics;
-    teacher_name = flags.Get("teacher");
+    t.geometry.depth = p.depth;
+    t.geometry.depth_conf = p.depth_conf;
+    t.geometry.extrinsics = p.extrinsics;
+    t.geometry.intrinsics = p.intrinsics;
+    t.name = flags.Get("teacher");
   } else {
     auto gt = report::GroundTruthAsTeacher(window);
     if (!gt.ok()) {
       return gt.status().WithContext("--data " + flags.Get("data") +
                                      " (without --teacher the ground truth is the teacher)");
     }
-    geometry = gt->geometry;
+    t.geometry = gt->geometry;
     if (gt->filled_pixels > 0) {
-      teacher_name += " (" + std::to_string(gt->filled_pixels) +
-                      " unlabelled depth pixels set to their frame's largest depth)";
+      t.name += " (" + std::to_string(gt->filled_pixels) +
+                " unlabelled depth pixels set to their frame's largest depth)";
     }
   }
-  if (intrinsics == "calibrated") {
+  if (flags.Get("intrinsics") == "calibrated") {
     if (!window.intrinsics.defined()) {
       return FailedPreconditionError("--intrinsics calibrated: the window of --data " +
                                      flags.Get("data") + " has no pinhole camera");
     }
-    geometry.intrinsics = window.intrinsics;
-    teacher_name += " (calibrated K)";
+    t.geometry.intrinsics = window.intrinsics;
+    t.name += " (calibrated K)";
   }
-  at::Tensor student_depth = geometry.depth;
-  std::string student_name = "teacher depth";
-  if (student_model) {
-    ASSIGN_OR_RETURN(const pipeline::PredictionTensors p,
-                     Predict(*student_model, window, device, "student"));
-    student_depth = p.depth;
-    student_name = flags.Get("student");
-  }
+  return t;
+}
 
-  geometry = OnDevice(geometry, device);
-  const at::Tensor images = window.images.to(device);
-  student_depth = student_depth.to(device);
-  auto compute = [&]() -> Result<reliability::Reliability> {
-    auto teacher = reliability::ComputeTeacherReliability(images, geometry, options);
-    if (!teacher.ok()) {
-      return teacher.status().WithContext(teacher_model ? "--teacher" : "ground-truth teacher");
-    }
-    return reliability::CombineWithStudent(*teacher, student_depth, options);
-  };
-  ASSIGN_OR_RETURN(const reliability::Reliability rel, compute());
-  if (repeat > 0) {
-    ASSIGN_OR_RETURN(const std::vector<double> ms, TimeRuns(compute, repeat, device));
-    if (Status timed = ReportTimes(flags, window, device, ms); !timed.ok()) return timed;
-  }
-
-  report::ReliabilityReportOptions report_options;
-  report_options.data = flags.Get("data") + " (" + data::DatasetFormatName(*format) + ")";
-  report_options.teacher = teacher_name;
-  report_options.student = student_name;
-  report_options.redact = flags.GetSwitch("redact");
-  const std::string out = flags.Get("out");
-  if (Status written = report::WriteReliabilityReport(window, rel, out, report_options);
-      !written.ok()) {
-    return written.WithContext("--out " + out);
-  }
-
+void PrintSummary(const data::WindowTensors& window, const reliability::Reliability& rel,
+                  const std::string& teacher_name, const std::string& student_name,
+                  const std::string& out) {
   std::printf("window: %s from frame %lld, %lld frames of %lldx%lld px, %lld pairs\n",
               window.sequence.c_str(), static_cast<long long>(window.start),
               static_cast<long long>(window.frames()), static_cast<long long>(window.width()),
@@ -279,6 +244,67 @@ Status RunReliability(const Flags& flags) {
   }
   std::printf("\nreport: %s\n", (fs::path(out) / "index.html").string().c_str());
   std::fflush(stdout);
+}
+
+Status RunReliability(const Flags& flags) {
+  auto log = GetLogger("reliability");
+  auto format = data::ResolveDatasetFormat(flags.Get("format"), flags.Get("data"));
+  if (!format.ok()) return format.status().WithContext("--format");
+  ASSIGN_OR_RETURN(const int64_t window_frames, flags.GetIntAtLeast("window-frames", 2));
+  const std::string intrinsics = flags.Get("intrinsics");
+  if (intrinsics != "predicted" && intrinsics != "calibrated") {
+    return InvalidArgumentError("--intrinsics '" + intrinsics +
+                                "': expected predicted or calibrated");
+  }
+  ASSIGN_OR_RETURN(const reliability::ReliabilityOptions options, OptionsOf(flags));
+  ASSIGN_OR_RETURN(const at::Device device, adaptation::ParseDevice(flags.Get("device"), "--device"));
+  ASSIGN_OR_RETURN(const int64_t repeat, flags.GetIntAtLeast("repeat", 0));
+  std::shared_ptr<model::Vggt> teacher_model, student_model;
+  if (flags.Has("teacher")) {
+    ASSIGN_OR_RETURN(teacher_model, LoadModel(flags, "teacher", device));
+  }
+  if (flags.Has("student")) {
+    ASSIGN_OR_RETURN(student_model, LoadModel(flags, "student", device));
+  }
+  ASSIGN_OR_RETURN(const data::PrepareOptions prepare,
+                   PrepareOf(flags, teacher_model.get(), student_model.get()));
+  ASSIGN_OR_RETURN(const data::WindowTensors window,
+                   LoadTheWindow(flags, *format, window_frames, prepare));
+  ASSIGN_OR_RETURN(TeacherSide teacher, TeacherOf(flags, window, teacher_model.get(), device));
+  at::Tensor student_depth = teacher.geometry.depth;
+  std::string student_name = "teacher depth";
+  if (student_model) {
+    ASSIGN_OR_RETURN(const pipeline::PredictionTensors p,
+                     Predict(*student_model, window, device, "student"));
+    student_depth = p.depth;
+    student_name = flags.Get("student");
+  }
+
+  const reliability::WindowGeometry geometry = OnDevice(teacher.geometry, device);
+  const at::Tensor images = window.images.to(device);
+  student_depth = student_depth.to(device);
+  auto compute = [&]() -> Result<reliability::Reliability> {
+    auto t = reliability::ComputeTeacherReliability(images, geometry, options);
+    if (!t.ok()) return t.status().WithContext(teacher_model ? "--teacher" : "ground-truth teacher");
+    return reliability::CombineWithStudent(*t, student_depth, options);
+  };
+  ASSIGN_OR_RETURN(const reliability::Reliability rel, compute());
+  if (repeat > 0) {
+    ASSIGN_OR_RETURN(const std::vector<double> ms, TimeRuns(compute, repeat, device));
+    RETURN_IF_ERROR(ReportTimes(flags, window, device, ms));
+  }
+
+  report::ReliabilityReportOptions report_options;
+  report_options.data = flags.Get("data") + " (" + data::DatasetFormatName(*format) + ")";
+  report_options.teacher = teacher.name;
+  report_options.student = student_name;
+  report_options.redact = flags.GetSwitch("redact");
+  const std::string out = flags.Get("out");
+  if (Status written = report::WriteReliabilityReport(window, rel, out, report_options);
+      !written.ok()) {
+    return written.WithContext("--out " + out);
+  }
+  PrintSummary(window, rel, teacher.name, student_name, out);
   log->info("reliability data={} window={}@{} w_seq={} S_k={:.6f} out={}", flags.Get("data"),
             window.sequence, window.start, rel.w_seq, rel.mean_weight, out);
   return OkStatus();

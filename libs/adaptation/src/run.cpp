@@ -6,6 +6,7 @@
 #include <system_error>
 
 #include "colon3r/adaptation/checkpointer.hpp"
+#include "colon3r/core/config.hpp"
 #include "colon3r/core/safetensors.hpp"
 #include "colon3r/model/checkpoint.hpp"
 #include "colon3r/model/parameter_groups.hpp"
@@ -17,21 +18,11 @@ namespace colon3r::adaptation {
 namespace fs = std::filesystem;
 
 Result<at::Device> ParseDevice(const std::string& text, const std::string& field) {
-  if (text == "cpu") return at::Device(at::kCPU);
-  if (text == "cuda" || text.rfind("cuda:", 0) == 0) {
-    int index = -1;
-    if (text.size() > 5) {
-      char* end = nullptr;
-      const long v = std::strtol(text.c_str() + 5, &end, 10);
-      if (end == text.c_str() + 5 || *end != '\0' || v < 0 || v > 63) {
-        return InvalidArgumentError(field + " = \"" + text + "\": expected cpu, cuda or cuda:N");
-      }
-      index = static_cast<int>(v);
-    }
-    if (!CudaAvailable()) return UnavailableError(field + " = \"" + text + "\": no CUDA device here");
-    return index < 0 ? at::Device(at::kCUDA) : at::Device(at::kCUDA, static_cast<c10::DeviceIndex>(index));
-  }
-  return InvalidArgumentError(field + " = \"" + text + "\": expected cpu, cuda or cuda:N");
+  ASSIGN_OR_RETURN(const DeviceName name, ParseDeviceName(text, field));
+  if (!name.cuda) return at::Device(at::kCPU);
+  if (!CudaAvailable()) return UnavailableError(field + " = \"" + text + "\": no CUDA device here");
+  return name.index < 0 ? at::Device(at::kCUDA)
+                        : at::Device(at::kCUDA, static_cast<c10::DeviceIndex>(name.index));
 }
 
 Result<model::VggtConfig> ModelConfigOfWeights(const std::string& path) {

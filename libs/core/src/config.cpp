@@ -154,19 +154,23 @@ Result<TextProtoLocations> ReadTextProtoFile(const std::string& path, pb::Messag
 
 namespace {
 
-// "cpu", "cuda" or "cuda:N" with N in [0, 63] (the syntax adaptation::ParseDevice accepts; whether
-// the card exists is checked where the device is opened). `allow_empty`: a service's own device.
 bool IsDeviceName(const std::string& text, bool allow_empty) {
-  if (text.empty()) return allow_empty;
-  if (text == "cpu" || text == "cuda") return true;
-  if (text.rfind("cuda:", 0) != 0 || text.size() < 6 || text.size() > 7) return false;
-  for (size_t i = 5; i < text.size(); ++i) {
-    if (text[i] < '0' || text[i] > '9') return false;
-  }
-  return std::stoi(text.substr(5)) <= 63;
+  return text.empty() ? allow_empty : ParseDeviceName(text, "").ok();
 }
 
 }  // namespace
+
+Result<DeviceName> ParseDeviceName(const std::string& text, const std::string& field) {
+  if (text == "cpu") return DeviceName{};
+  if (text == "cuda") return DeviceName{true, -1};
+  const std::string digits = text.rfind("cuda:", 0) == 0 ? text.substr(5) : "";
+  const bool number = !digits.empty() && digits.size() <= 3 &&
+                      digits.find_first_not_of("0123456789") == std::string::npos;
+  if (!number || std::stoi(digits) > 63) {
+    return InvalidArgumentError(field + " = \"" + text + "\": expected cpu, cuda or cuda:N");
+  }
+  return DeviceName{true, std::stoi(digits)};
+}
 
 std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
   std::vector<FieldViolation> v;

@@ -65,4 +65,14 @@ std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& config);
 // an error naming file, line and field.
 Status LoadConfig(const std::string& path, config::Colon3rConfig* config);
 
+// A device name of the configuration and the CLI: "cpu", "cuda" (index -1: the current card) or
+// "cuda:N" with N in [0, 63]. Syntax only (whether the card exists is checked where the device
+// is opened, adaptation::ParseDevice). InvalidArgument `<field> = "<text>": expected cpu, cuda or
+// cuda:N` otherwise.
+struct DeviceName {
+  bool cuda = false;
+  int index = -1;
+};
+Result<DeviceName> ParseDeviceName(const std::string& text, const std::string& field);
+
 }  // namespace colon3r
