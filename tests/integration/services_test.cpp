@@ -91,6 +91,49 @@ TEST_F(ServicesTest, EveryServiceKilledInTurnMidRunLeavesTheResultBitIdentical) 
   }
 }
 
+// The gate, the single writer of decisions with persisted state, SIGKILL'ed 20 times in a row as
+// soon as it is ready again: its state files are never torn (atomic writes), each restart
+// resumes from them, and the run's result is bit-identical to the uninterrupted one.
+TEST_F(ServicesTest, AServiceKilledTwentyTimesInARowLeavesItsStateAndTheResultIntact) {
+  Prepare("killed20", 7, "max_restarts: 25");
+  std::atomic<bool> finished{false};
+  CommandResult r;
+  std::thread launch([&] {
+    r = RunCommand(LaunchCommand(), true);
+    finished = true;
+  });
+  JoinOnExit join_launch{launch};
+  auto ready_pid = [&]() -> int64_t {  // the gate's pid once services.json says it is ready
+    const nlohmann::json j = Services();
+    if (!j.is_object()) return 0;
+    for (const auto& s : j["services"]) {
+      if (s["name"] == "gate" && s["state"] == "ready") return s["pid"].get<int64_t>();
+    }
+    return 0;
+  };
+  int killed = 0;
+  int64_t last = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(240);
+  while (killed < 20 && !finished && std::chrono::steady_clock::now() < deadline) {
+    const int64_t pid = ready_pid();
+    if (pid > 0 && pid != last && kill(static_cast<pid_t>(pid), SIGKILL) == 0) {
+      last = pid;
+      ++killed;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  launch.join();
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_EQ(killed, 20) << "the run ended (or timed out) before 20 kills";
+  ExpectSameAsSingleProcess();
+  const nlohmann::json s = Services();
+  for (const auto& service : s["services"]) {
+    if (service["name"] == "gate") {
+      EXPECT_EQ(service["restarts"].get<int>(), killed);
+    }
+  }
+}
+
 TEST_F(ServicesTest, ForeignAndMalformedMessagesAreRejectedNamingTopicAndField) {
   Prepare("hostile", 3);
   std::atomic<bool> finished{false};

@@ -217,7 +217,8 @@ Status Supervisor::Run(const std::atomic<bool>& stop) {
                            : " after " + std::to_string(c.restarts) + " restarts") +
                 "; see " + c.spec.log_path);
           }
-          const double backoff = options_.restart_backoff_s * std::pow(2.0, c.restarts);
+          const double backoff = options_.restart_backoff_s * std::pow(2.0, c.crash_streak);
+          ++c.crash_streak;
           c.state = "restarting";
           c.restart_at = Now() + backoff;
           log->warn("service={} exited ({}); restart {} of {} in {:.1f} s", c.spec.name,
@@ -232,6 +233,7 @@ Status Supervisor::Run(const std::atomic<bool>& stop) {
       if (c.state == "starting" && c.pid > 0) {
         if (ready_(c.spec.name, c.pid)) {
           c.state = "ready";
+          c.crash_streak = 0;
           changed = true;
           log->info("service={} pid={} ready after {:.1f} s", c.spec.name, c.pid,
                     Now() - c.started_at);

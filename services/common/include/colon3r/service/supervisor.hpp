@@ -33,7 +33,10 @@ struct ChildSpec {
 
 struct SupervisorOptions {
   int max_restarts = 5;
-  double restart_backoff_s = 0.5;  // doubled per restart of the same child
+  // Back-off before a restart: doubled for each exit of a child that has not become ready since
+  // its previous restart (a crash loop), back to this value once it came up ready again (a
+  // service that ran and was killed is restarted at once, however often that happens).
+  double restart_backoff_s = 0.5;
   double startup_timeout_s = 120;
   double shutdown_grace_s = 10;
   std::string primary = "student";  // the run is over when this child exits 0
@@ -65,6 +68,7 @@ class Supervisor {
     int64_t pid = 0;
     std::string state = "pending";  // starting, ready, restarting, exited, failed, stopped, done
     int restarts = 0;
+    int crash_streak = 0;          // exits since it was last ready (the back-off's exponent)
     int last_status = 0;           // raw waitpid status of the last exit
     double started_at = 0, restart_at = 0;
   };

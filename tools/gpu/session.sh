@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Run ON THE GPU MACHINE: everything pending in one device call, under a deadline. Builds the
+# binaries the probes need (tools/gpu/build.sh, no ctest), then runs each step in turn with the
+# time that is left (a step that overruns is killed, the next one still runs), so one call always
+# brings back what it could measure. Logs and tables land under $OUT/<step>.
+#   COLON3R_SESSION_STEPS  steps in order (default: "probe split reliability update ceiling"):
+#       probe = tools/gpu/services_probe.sh; any other = that part of tools/gpu/bench.sh
+#   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin)
+set -uo pipefail
+cd "$(dirname "$0")/../.."
+t0=$(date +%s)
+budget=${COLON3R_SESSION_S:-570}
+OUT=${OUT:-/tmp/colon3r-session}
+mkdir -p "$OUT"
+L=$PWD/.deps/root/usr/lib/x86_64-linux-gnu
+COLON3R_GPU_CTEST=0 COLON3R_GPU_TARGETS="${COLON3R_GPU_TARGETS:-colon3r colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper}" \
+  bash tools/gpu/build.sh > "$OUT/build.log" 2>&1 || { echo "gpu/session: build failed"; tail -40 "$OUT/build.log"; exit 1; }
+tail -1 "$OUT/build.log"
+export LD_LIBRARY_PATH=$L:$L/blas:$L/lapack:$PWD/.deps/protobuf/usr/lib/x86_64-linux-gnu${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
+export PATH=$PWD/.deps/root/usr/bin:$PATH
+for step in ${COLON3R_SESSION_STEPS:-probe split reliability update ceiling}; do
+  left=$(( budget - ($(date +%s) - t0) ))
+  if [ "$left" -lt 20 ]; then echo "gpu/session: $step not run (no time left)"; continue; fi
+  mkdir -p "$OUT/$step"
+  s=$(date +%s)
+  if [ "$step" = probe ]; then
+    OUT="$OUT/$step" timeout -k 5 "$left" bash tools/gpu/services_probe.sh > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
+  else
+    OUT="$OUT/$step" COLON3R_BENCH_PARTS=$step timeout -k 5 "$left" bash tools/gpu/bench.sh > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
+  fi
+  rc=$?
+  echo "gpu/session: $step rc=$rc in $(( $(date +%s) - s )) s"
+  cat "$OUT/$step/table.md"; tail -5 "$OUT/$step/stderr.log"
+done
+# services_probe keeps whole run folders: keep only logs and tables for the trip back.
+find "$OUT" -name '*.safetensors' -delete 2>/dev/null || true
+echo "gpu/session: total $(( $(date +%s) - t0 )) s"
