@@ -20,7 +20,8 @@ endif()
 if(TARGET colon3r::report)
   target_link_libraries(colon3r PRIVATE colon3r::report)
   target_compile_definitions(colon3r PRIVATE COLON3R_HAVE_REPORT)
-  target_sources(colon3r PRIVATE colon3r/cmd_eval.cpp colon3r/cmd_reliability.cpp)
+  target_sources(colon3r PRIVATE colon3r/cmd_eval.cpp colon3r/cmd_reliability.cpp
+    colon3r/cmd_study.cpp)
 endif()
 if(TARGET colon3r::mapping AND TARGET colon3r::pipeline)
   # `colon3r reconstruct` (a dataset -> map directory) and `colon3r eval-map` (map quality).

@@ -35,27 +35,8 @@ if [ -z "${COLON3R_SKIP_BUILD:-}" ]; then
 fi
 BIN=${COLON3R_BUILD_DIR:-build}/bin/colon3r
 t0=$(date +%s)
-FRAMES=40
-SIZE=${COLON3R_DEMO_SIZE:-140x112}
-
-simulate() {  # domain format split name seed
-  local dir="$DATA/$3/$1/$4"
-  if [ ! -e "$dir/.done" ]; then
-    "$BIN" simulate --domain "$1" --format "$2" --frames $FRAMES --seed "$5" --size $SIZE \
-      --out "$dir" $([ "$5" = 1 ] && echo --preview)
-    touch "$dir/.done"
-  fi
-}
 echo "== simulating source (phantom, synthetic) and target (invivo) data under $DATA"
-for s in 1 2 3; do
-  simulate phantom c3vd train "seq$s" $s
-  simulate synthetic simcol3d train "seq$s" $s
-done
-for s in 1 2 3 4; do simulate invivo video train "seq$s" $s; done
-simulate phantom c3vd heldout seq101 101
-simulate synthetic simcol3d heldout seq101 101
-simulate invivo video heldout seq101 101
-simulate invivo video heldout seq102 102
+bash tools/demo_data.sh
 t1=$(date +%s)
 
 echo "== stage 1: colon3r train-source --config $CONFIG"

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The README's test command: set-up (apt), configure, build with warnings as errors, run ctest;
-# then the ASan + UBSan run (tools/sanitize.sh --asan-only; its TSan part is run by hand until it
-# is known clean) and a bounded libFuzzer run of every parser (tools/fuzz.sh,
-# COLON3R_FUZZ_SECONDS per target). COLON3R_SANITIZERS=0 skips both (a quick local loop; CI runs
-# them).
+# then the ASan + UBSan run (tools/sanitize.sh --asan-only), a bounded libFuzzer run of every
+# parser (tools/fuzz.sh, COLON3R_FUZZ_SECONDS per target) and the TSan run of the threaded data and
+# transport code (tools/sanitize.sh --tsan-only). COLON3R_SANITIZERS=0 skips all three (a quick
+# local loop; CI runs them); COLON3R_TSAN=0 skips only the TSan run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 start=$(date +%s)
@@ -16,6 +16,7 @@ tested=$(date +%s)
 if [ "${COLON3R_SANITIZERS:-1}" != 0 ]; then
   bash tools/sanitize.sh --asan-only
   bash tools/fuzz.sh "${COLON3R_FUZZ_SECONDS:-20}"
+  if [ "${COLON3R_TSAN:-1}" != 0 ]; then bash tools/sanitize.sh --tsan-only; fi
 fi
 end=$(date +%s)
 echo "test.sh: set-up + build $((built - start)) s, tests $((tested - built)) s," \

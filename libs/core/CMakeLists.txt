@@ -2,7 +2,7 @@
 # No LibTorch: everything that needs at::Tensor lives in colon3r::tensor.
 colon3r_add_library(core
   SOURCES src/status.cpp src/check.cpp src/logging.cpp src/config.cpp src/flags.cpp
-          src/file_util.cpp src/safetensors.cpp
+          src/file_util.cpp src/safetensors.cpp src/cpu_kernels.cpp
   PUBLIC_DEPS colon3r::idl_proto spdlog::spdlog protobuf::libprotobuf
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
 

@@ -19,6 +19,7 @@
 #include "colon3r/data/window_tensors.hpp"
 #include "colon3r/idl/colon3r_config.pb.h"
 #include "colon3r/model/checkpoint.hpp"
+#include "colon3r/model/lora.hpp"
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/model/vggt_config.hpp"
 #include "colon3r/reliability/reliability.hpp"
@@ -183,6 +184,55 @@ TEST_F(StudentStepTest, TargetTermsOfAStepReachOnlyLoraAndTheDepthHead) {
   EXPECT_GT(point, 0);
   EXPECT_GT(depth_differs, 0) << "the target terms reach the depth head";
   EXPECT_GT(lora_b_differs, 0) << "the target terms reach LoRA";
+}
+
+TEST_F(StudentStepTest, TheGradientRoutingRecordSplitsSourceAndTargetAndMeasuresLora) {
+  // The same update with and without the target terms: the source part of the record is the
+  // same, the target part reaches LoRA and the depth head only (Eq. 4), and lora_delta is the
+  // weight change that merging the adapters makes (measured independently through MergeLora).
+  ASSERT_OK_AND_ASSIGN(const AdaptationRun with_target, Run("colon3r"));
+  ASSERT_OK_AND_ASSIGN(const AdaptationRun source_only, Run("source_only"));
+  ASSERT_OK_AND_ASSIGN(const ReliabilityMap map, Map(with_target));
+  ASSERT_OK_AND_ASSIGN(auto a, StudentTrainer::Create(with_target));
+  ASSERT_OK_AND_ASSIGN(auto b, StudentTrainer::Create(source_only));
+  ASSERT_OK_AND_ASSIGN(const GateStats sa, Step(*a, &map));
+  ASSERT_OK_AND_ASSIGN(const GateStats sb, Step(*b, nullptr));
+  ASSERT_TRUE(sa.gradients.measured && sb.gradients.measured);
+  const GradientNorms& src = sa.gradients.source;
+  EXPECT_EQ(src.lora, sb.gradients.source.lora);
+  EXPECT_EQ(src.depth, sb.gradients.source.depth);
+  EXPECT_EQ(src.camera, sb.gradients.source.camera);
+  EXPECT_EQ(src.point, sb.gradients.source.point);
+  EXPECT_GT(src.lora, 0);
+  EXPECT_GT(src.camera, 0);
+  EXPECT_GT(src.depth, 0);
+  EXPECT_GT(src.point, 0);
+  const GradientNorms& tgt = sa.gradients.target;
+  EXPECT_GT(tgt.lora, 0) << "the target terms reach LoRA";
+  EXPECT_GT(tgt.depth, 0) << "the target terms reach the depth head";
+  EXPECT_EQ(tgt.camera, 0);
+  EXPECT_EQ(tgt.point, 0);
+  EXPECT_GT(sa.gradients.lora_step, 0);
+  ASSERT_GT(sa.gradients.lora_delta, 0) << "B left 0 after one update";
+  // Independent measure of lora_delta: || W_merged - W || over the adapted weights.
+  std::map<std::string, at::Tensor> before;
+  for (const auto& item : a->student().named_parameters(true)) {
+    before[item.key()] = item.value().detach().to(at::kDouble).clone();
+  }
+  model::MergeLora(a->student());
+  double sq = 0;
+  int adapted = 0;
+  for (const auto& item : a->student().named_parameters(true)) {
+    const std::string& k = item.key();
+    if (k.size() <= 7 || k.compare(k.size() - 7, 7, ".weight") != 0 ||
+        before.count(k.substr(0, k.size() - 7) + ".lora_B") == 0) {
+      continue;
+    }
+    sq += (item.value().detach().to(at::kDouble) - before.at(k)).pow(2).sum().item<double>();
+    ++adapted;
+  }
+  EXPECT_GT(adapted, 0);
+  EXPECT_NEAR(std::sqrt(sq), sa.gradients.lora_delta, 1e-3 * sa.gradients.lora_delta);
 }
 
 TEST_F(StudentStepTest, ACalibratedTargetCameraReplacesThePredictedOne) {

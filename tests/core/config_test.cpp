@@ -43,10 +43,41 @@ TEST(Config, DefaultsAreThePapersValues) {
 }
 
 TEST(Config, ShippedConfigurationsLoad) {
-  for (const char* name : {"defaults.pbtxt"}) {
+  for (const char* name : {"defaults.pbtxt", "demo.pbtxt", "demo_gpu.pbtxt", "paper.pbtxt"}) {
     config::Colon3rConfig c;
     EXPECT_OK(LoadConfig(std::string(COLON3R_SOURCE_DIR) + "/configs/" + name, &c)) << name;
   }
+}
+
+TEST(Config, ThePapersConfigurationIsThePaperAndEveryOtherDefault) {
+  config::Colon3rConfig paper, defaults;
+  ASSERT_OK(LoadConfig(std::string(COLON3R_SOURCE_DIR) + "/configs/paper.pbtxt", &paper));
+  ASSERT_OK(LoadConfig(std::string(COLON3R_SOURCE_DIR) + "/configs/defaults.pbtxt", &defaults));
+  EXPECT_EQ(paper.model().preset(), "vggt_1b");
+  EXPECT_FALSE(paper.model().weights().empty());
+  EXPECT_EQ(paper.lora().rank(), 16);
+  EXPECT_EQ(paper.lora().last_global_blocks(), 12);
+  EXPECT_EQ(paper.source().updates(), 4000);
+  EXPECT_EQ(paper.adaptation().updates(), 6000);
+  EXPECT_EQ(paper.adaptation().source_microbatches(), 3);
+  EXPECT_EQ(paper.adaptation().gate().hold_updates(), 500);
+  EXPECT_DOUBLE_EQ(paper.adaptation().gate().ema_momentum(), 0.996);
+  // Everything else at the paper's defaults: the same stage-2, LoRA, optimiser and reliability
+  // settings as configs/defaults.pbtxt.
+  EXPECT_EQ(paper.adaptation().gate().SerializeAsString(),
+            defaults.adaptation().gate().SerializeAsString());
+  EXPECT_DOUBLE_EQ(paper.adaptation().lambda_t_start(), defaults.adaptation().lambda_t_start());
+  EXPECT_DOUBLE_EQ(paper.adaptation().lambda_t_end(), defaults.adaptation().lambda_t_end());
+  EXPECT_DOUBLE_EQ(paper.adaptation().lambda_anc(), defaults.adaptation().lambda_anc());
+  EXPECT_DOUBLE_EQ(paper.optimizer().peak_lr(), defaults.optimizer().peak_lr());
+  EXPECT_EQ(paper.lora().SerializeAsString(), defaults.lora().SerializeAsString());
+  config::ReliabilityConfig r = paper.reliability(), d = defaults.reliability();
+  EXPECT_EQ(r.beta(), d.beta());
+  EXPECT_EQ(r.rho_min(), d.rho_min());
+  EXPECT_EQ(r.geo_fb_px(), d.geo_fb_px());
+  EXPECT_EQ(r.eta_app_scale(), d.eta_app_scale());
+  EXPECT_EQ(paper.study().eval_size(), 3);
+  EXPECT_TRUE(paper.study().has_validation());
 }
 
 TEST(Config, ReadsValuesAndKeepsDefaultsForTheRest) {

@@ -187,6 +187,37 @@ TEST_F(CliTrainTest, SigkillThenRestartReproducesTheUninterruptedRun) {
   }
 }
 
+// The CPU kernels are pinned to AVX2 (core/cpu_kernels.hpp): a run with nothing set equals one
+// with ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 set by hand, byte for byte, and on a CPU
+// with AVX-512 a run with this CPU's own kernels (COLON3R_CPU_KERNELS=native) differs, which is
+// why the pin exists: an AVX2-only machine runs the pinned kernels and gets the pinned bytes.
+TEST_F(CliTrainTest, CpuKernelsArePinnedSoThatMachinesWithAndWithoutAvx512Agree) {
+  Simulate();
+  auto run = [&](const std::string& env, const std::string& dir) {
+    const CommandResult r = RunCommand(env + " " + Cli("train-source --config " + config_ +
+                                                       " --run-dir " + dir),
+                                       true);
+    EXPECT_EQ(r.exit_code, 0) << r.output;
+    std::ifstream in(dir + "/checkpoints/theta0.safetensors", std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  };
+  const std::string pinned = run("env -u ATEN_CPU_CAPABILITY -u ONEDNN_MAX_CPU_ISA", dir_.File("p"));
+  const std::string by_hand =
+      run("env ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2", dir_.File("h"));
+  ASSERT_FALSE(pinned.empty());
+  EXPECT_TRUE(pinned == by_hand) << "the default is not the AVX2 kernels";
+  std::ifstream cpuinfo("/proc/cpuinfo");
+  const std::string flags((std::istreambuf_iterator<char>(cpuinfo)), std::istreambuf_iterator<char>());
+  if (flags.find(" avx512f") == std::string::npos) {
+    GTEST_SKIP() << "no AVX-512 on this CPU: its own kernels are the pinned ones";
+  }
+  const std::string native = run("env -u ATEN_CPU_CAPABILITY -u ONEDNN_MAX_CPU_ISA "
+                                 "COLON3R_CPU_KERNELS=native",
+                                 dir_.File("n"));
+  ASSERT_FALSE(native.empty());
+  EXPECT_FALSE(native == pinned) << "AVX-512 kernels gave the AVX2 bytes: is the pin still needed?";
+}
+
 TEST_F(CliTrainTest, AdaptWithAnUnknownModeFailsNamingTheField) {
   const CommandResult r = RunCommand(
       Cli("adapt --config " + config_ + " --run-dir " + dir_.File("a") + " --mode nonsense"),

@@ -25,6 +25,7 @@ const std::vector<Command>& Commands() {
 #ifdef COLON3R_HAVE_REPORT
       EvalCommand(),
       ReliabilityCommand(),
+      StudyCommand(),
 #endif
 #ifdef COLON3R_HAVE_MAPPING
       ReconstructCommand(),

@@ -35,6 +35,7 @@ Command TrainSourceCommand();
 Command AdaptCommand();
 Command CompareCommand();
 Command EvalCommand();
+Command StudyCommand();
 Command ReliabilityCommand();
 Command ReconstructCommand();
 Command EvalMapCommand();

@@ -3,6 +3,7 @@
 #include <exception>
 #include <string>
 
+#include "colon3r/core/cpu_kernels.hpp"
 #include "colon3r/core/file_util.hpp"
 #include "colon3r/core/logging.hpp"
 #include "commands.hpp"
@@ -17,7 +18,9 @@ void PrintHelp() {
   }
   std::printf("  %-16s %s\n", "help", "list the commands, or `help <command>` for its flags");
   std::printf("\nEnvironment: COLON3R_LOG_LEVEL=trace|debug|info|warn|error overrides log levels;\n"
-              "COLON3R_UMASK (octal, default 077: files 0600, folders 0700) the mode of what is written.\n");
+              "COLON3R_UMASK (octal, default 077: files 0600, folders 0700) the mode of what is written;\n"
+              "COLON3R_CPU_KERNELS=native uses this CPU's fastest LibTorch / oneDNN kernels instead of\n"
+              "the AVX2 ones that make runs on different CPUs bit-identical.\n");
 }
 
 int Help(const char* name) {
@@ -35,6 +38,8 @@ int Help(const char* name) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Before anything can dispatch a tensor kernel (colon3r/core/cpu_kernels.hpp).
+  const std::string kernels = colon3r::PinCpuKernels();
   if (argc < 2 || std::string(argv[1]) == "help" || std::string(argv[1]) == "--help") {
     if (argc >= 3) return Help(argv[2]);
     PrintHelp();
@@ -48,6 +53,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "colon3r: %s\n", status.ToString().c_str());
     return 2;
   }
+  colon3r::GetLogger("colon3r")->debug("cpu_kernels={}", kernels);
   const std::string name = argv[1];
   for (const auto& command : colon3r::cli::Commands()) {
     if (command.name != name) continue;

@@ -66,6 +66,45 @@ at::Tensor ModeWeights(const ModeTraits& traits, const reliability::TeacherRelia
   return w;
 }
 
+// Sum of squared gradient entries per group, as one tensor [4] (lora, camera, depth, point), so
+// that reading it costs one device synchronisation.
+at::Tensor GroupSquares(const std::vector<std::pair<model::ParameterGroup, at::Tensor>>& grouped,
+                        const std::vector<at::Tensor>* subtract = nullptr) {
+  c10::NoGradGuard no_grad;
+  std::vector<at::Tensor> sums(4);
+  for (size_t i = 0; i < grouped.size(); ++i) {
+    const auto& [group, p] = grouped[i];
+    const at::Tensor& g = p.grad();
+    if (!g.defined()) continue;
+    int slot = 0;
+    switch (group) {
+      case model::ParameterGroup::kLora: slot = 0; break;
+      case model::ParameterGroup::kCameraHead: slot = 1; break;
+      case model::ParameterGroup::kDepthHead: slot = 2; break;
+      case model::ParameterGroup::kPointHead: slot = 3; break;
+      default: continue;  // a from-scratch aggregator: not a group of the routing record
+    }
+    at::Tensor d = g.to(at::kDouble);
+    if (subtract != nullptr && (*subtract)[i].defined()) d = d - (*subtract)[i];
+    const at::Tensor sq = d.pow(2).sum();
+    sums[slot] = sums[slot].defined() ? sums[slot] + sq : sq;
+  }
+  at::Tensor device_zero;
+  for (const auto& t : sums) {
+    if (t.defined()) device_zero = at::zeros_like(t);
+  }
+  if (!device_zero.defined()) return at::zeros({4}, at::kDouble);
+  for (auto& t : sums) {
+    if (!t.defined()) t = device_zero;
+  }
+  return at::stack(sums).cpu();
+}
+
+GradientNorms NormsOf(const at::Tensor& squares) {
+  const double* v = squares.data_ptr<double>();
+  return {std::sqrt(v[0]), std::sqrt(v[1]), std::sqrt(v[2]), std::sqrt(v[3])};
+}
+
 }  // namespace
 
 Result<std::unique_ptr<StudentTrainer>> StudentTrainer::Create(const AdaptationRun& run) {
@@ -79,6 +118,21 @@ Result<std::unique_ptr<StudentTrainer>> StudentTrainer::Create(const AdaptationR
   t->source_branch_ = model::TrainableParameters(*t->student_);
   t->target_branch_ = model::TargetBranchParameters(*t->student_);
   t->adam_ = std::make_unique<training::AdamW>(t->trainable_, run.adam);
+  std::map<std::string, at::Tensor> lora_a;
+  for (const auto& [key, p] : t->trainable_) {
+    t->grouped_.emplace_back(model::ParameterGroupOf(key), p);
+    const std::string a = ".lora_A";
+    if (key.size() > a.size() && key.compare(key.size() - a.size(), a.size(), a) == 0) {
+      lora_a[key.substr(0, key.size() - a.size())] = p;
+    }
+  }
+  for (const auto& [key, p] : t->trainable_) {
+    const std::string b = ".lora_B";
+    if (key.size() > b.size() && key.compare(key.size() - b.size(), b.size(), b) == 0) {
+      auto it = lora_a.find(key.substr(0, key.size() - b.size()));
+      if (it != lora_a.end()) t->adapters_.emplace_back(it->second, p);
+    }
+  }
   if (run.traits.target) {
     ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> reference, LoadReference(run));
     t->reference_ = std::make_unique<ReferenceCache>(
@@ -111,8 +165,10 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
     RETURN_IF_ERROR(model::AccumulateGradients(objective, source_branch_));
   }
   s.loss = s.l_src;
+  s.gradients.measured = true;
+  s.gradients.source = NormsOf(GroupSquares(grouped_));
   if (!run_.traits.target) {
-    adam_->Step(s.lr);
+    StepAndMeasureLora(s);
     return s;
   }
   if (in.target == nullptr || in.reliability == nullptr) {
@@ -166,9 +222,19 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   ASSIGN_OR_RETURN(at::Tensor l_anc, training::ComputeAnchorLoss(sp.depth, ref_depth, {}));
   const at::Tensor l_tgt =
       s.lambda_t * (cv.loss + run_.config.adaptation().lambda_anc() * l_anc);
+  std::vector<at::Tensor> source_grads(grouped_.size());  // the target part = total - source
+  {
+    c10::NoGradGuard no_grad;
+    for (size_t i = 0; i < grouped_.size(); ++i) {
+      const at::Tensor& g = grouped_[i].second.grad();
+      if (g.defined()) source_grads[i] = g.to(at::kDouble);
+    }
+  }
   RETURN_IF_ERROR(model::AccumulateGradients(l_tgt, target_branch_));
+  s.gradients.target = NormsOf(GroupSquares(grouped_, &source_grads));
+  source_grads.clear();
   s.loss += Item(l_tgt);
-  adam_->Step(s.lr);
+  StepAndMeasureLora(s);
   // The gate's Delta_scale: the post-update student on the same window against the reference.
   s.delta_scale = std::numeric_limits<double>::quiet_NaN();
   if (k > run_.gate.hold_updates) {
@@ -182,6 +248,33 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   s.rho_n = rel.rho_n;
   s.w_seq_reason = rel.reason;
   return s;
+}
+
+void StudentTrainer::StepAndMeasureLora(GateStats& s) {
+  std::vector<at::Tensor> before;
+  {
+    c10::NoGradGuard no_grad;
+    for (const auto& [group, p] : grouped_) {
+      if (group == model::ParameterGroup::kLora) before.push_back(p.detach().to(at::kDouble));
+    }
+  }
+  adam_->Step(s.lr);
+  c10::NoGradGuard no_grad;
+  at::Tensor step_sq, delta_sq;
+  size_t i = 0;
+  for (const auto& [group, p] : grouped_) {
+    if (group != model::ParameterGroup::kLora) continue;
+    const at::Tensor sq = (p.detach().to(at::kDouble) - before[i++]).pow(2).sum();
+    step_sq = step_sq.defined() ? step_sq + sq : sq;
+  }
+  const double scale = run_.lora.alpha / static_cast<double>(run_.lora.rank);
+  for (const auto& [a, b] : adapters_) {
+    const at::Tensor sq = at::matmul(b.detach().to(at::kDouble), a.detach().to(at::kDouble))
+                              .mul(scale).pow(2).sum();
+    delta_sq = delta_sq.defined() ? delta_sq + sq : sq;
+  }
+  if (step_sq.defined()) s.gradients.lora_step = std::sqrt(step_sq.item<double>());
+  if (delta_sq.defined()) s.gradients.lora_delta = std::sqrt(delta_sq.item<double>());
 }
 
 std::vector<std::pair<std::string, at::Tensor>> StudentTrainer::StateTensors() const {

@@ -36,6 +36,17 @@ nlohmann::json UpdateLogLine(const std::string& mode_name, const GateStats& s,
     }
     if (staleness) j["staleness"] = *staleness;
   }
+  if (s.gradients.measured) {
+    const auto norms = [](const GradientNorms& n) {
+      return nlohmann::json{{"lora", n.lora}, {"camera", n.camera}, {"depth", n.depth},
+                            {"point", n.point}};
+    };
+    nlohmann::json g = {{"source", norms(s.gradients.source)},
+                        {"lora_step", s.gradients.lora_step},
+                        {"lora_delta", s.gradients.lora_delta}};
+    if (s.target) g["target"] = norms(s.gradients.target);
+    j["grad"] = std::move(g);
+  }
   j["loss"] = s.loss;
   return j;
 }

@@ -5,6 +5,7 @@
 
 #include <fstream>
 #include <sstream>
+#include <set>
 #include <string>
 #include <utility>
 
@@ -174,7 +175,7 @@ Result<DeviceName> ParseDeviceName(const std::string& text, const std::string& f
 
 std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
   std::vector<FieldViolation> v;
-  auto require = [&v](bool ok, const char* field, const char* problem) {
+  auto require = [&v](bool ok, const std::string& field, const char* problem) {
     if (!ok) v.push_back({field, problem});
   };
   require(ParseLogLevel(c.logging().level()).ok(), "logging.level",
@@ -268,6 +269,31 @@ std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
   require(m.tsdf_truncation_cm() > m.tsdf_voxel_cm(), "map.tsdf_truncation_cm",
           "must be > map.tsdf_voxel_cm");
   require(m.write_every() >= 0, "map.write_every", "must be >= 0");
+  const auto& st = c.study();
+  std::set<std::string> set_names;
+  for (int i = 0; i < st.eval_size(); ++i) {
+    const auto& e = st.eval(i);
+    const std::string f = "study.eval[" + std::to_string(i) + "]";
+    require(!e.name().empty() && e.name().find_first_of("/\\ ") == std::string::npos,
+            f + ".name", "must be a name without '/', '\\' or spaces (it names files)");
+    require(set_names.insert(e.name()).second, f + ".name", "must be unique among study.eval");
+    require(e.role() == "source" || e.role() == "target", f + ".role",
+            "must be \"source\" or \"target\"");
+    require(!e.data().root().empty(), f + ".data.root", "must name a dataset folder");
+  }
+  require(st.bootstrap_resamples() >= 100, "study.bootstrap_resamples", "must be >= 100");
+  if (st.has_select()) {
+    const auto& sel = st.select();
+    const std::string& f = sel.field();
+    // Stage-2 settings only: stage 1 (source.*, model.*, data.*) is shared by every candidate.
+    const bool stage2 = f.rfind("adaptation.", 0) == 0 || f.rfind("optimizer.", 0) == 0 ||
+                        f.rfind("lora.", 0) == 0 || f.rfind("reliability.", 0) == 0;
+    require(stage2, "study.select.field",
+            "must be a stage-2 setting (adaptation.*, optimizer.*, lora.*, reliability.*)");
+    require(sel.values_size() >= 2, "study.select.values", "must list at least two values");
+    require(st.has_validation() && !st.validation().root().empty(), "study.validation.root",
+            "must name the validation split that study.select chooses on");
+  }
   return v;
 }
 

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "colon3r/adaptation/checkpointer.hpp"
+#include "colon3r/core/cpu_kernels.hpp"
 #include "colon3r/core/file_util.hpp"
 #include "colon3r/core/config.hpp"
 #include "colon3r/core/flags.hpp"
@@ -126,6 +127,7 @@ int ServiceMain(const std::string& name, int argc, char** argv,
                  flags.status().ToString().c_str(), Flags::Usage(specs).c_str());
     return 2;
   }
+  const std::string kernels = PinCpuKernels();  // before any tensor (core/cpu_kernels.hpp)
   if (Status mask = ApplyFileCreationMask(); !mask.ok()) {
     std::fprintf(stderr, "colon3r-%s: %s\n", name.c_str(), mask.ToString().c_str());
     return 2;
@@ -174,6 +176,7 @@ int ServiceMain(const std::string& name, int argc, char** argv,
                      transport::GuardCondition::Create(*c.participant));
     c.stop.emplace(std::move(stop));
     RETURN_IF_ERROR(c.shutdown->Register(*c.stop));
+    c.log->debug("service={} cpu_kernels={}", name, kernels);
     c.log->info("service={} run_id={} mode={} adapt_mode={} domain={} profile={} device={} pid={}",
                 name, c.run_id, c.config.pipeline().mode(), c.config.adaptation().mode(),
                 po.domain_id, po.profile_xml_path, c.device.empty() ? c.config.run().device() : c.device,

@@ -78,6 +78,21 @@ struct ReliabilityMap {
   Status SetTensors(const TensorList& tensors);
 };
 
+// Where update k's gradient went (issue: "where the gain comes from"): the L2 norm of the
+// gradient that reaches each trainable parameter group from the source terms, (1/M_s) sum_v
+// L_src^(v), and from the target terms, lambda_t (L_cv + lambda_anc L_anc) (Eq. 4 routes these to
+// LoRA and the depth head only), and what the AdamW step did to LoRA. Measured by the student step
+// (the gradients are read, never changed), logged as "grad" in the update's log line.
+struct GradientNorms {
+  double lora = 0, camera = 0, depth = 0, point = 0;
+};
+struct GradientRouting {
+  bool measured = false;
+  GradientNorms source, target;  // target: zero for camera / point by construction of Eq. 4
+  double lora_step = 0;   // || phi_k - phi_{k-1} ||: the LoRA parameters' change in this update
+  double lora_delta = 0;  // sqrt(sum over adapters || (alpha / r) B A ||_F^2): LoRA's weight change
+};
+
 // What update k of the student reports (SERVICES.md: GateStats), and everything its log line
 // holds besides the gate's decision.
 struct GateStats {
@@ -97,6 +112,8 @@ struct GateStats {
   std::string w_seq_reason;  // empty when w_seq
   // The teacher weights the target prediction came from (staleness = k - 1 - weights_update).
   int64_t teacher_version_used = 0, weights_update_used = 0;
+  // Not on the wire (the student logs it; the gate does not need it).
+  GradientRouting gradients;
 };
 
 }  // namespace colon3r::adaptation

@@ -84,11 +84,17 @@ class StudentTrainer {
 
  private:
   explicit StudentTrainer(const AdaptationRun& run) : run_(run) {}
+  // adam_->Step, recording the LoRA parameters' change and LoRA's weight change in s.gradients.
+  void StepAndMeasureLora(GateStats& s);
 
   const AdaptationRun& run_;
   std::shared_ptr<model::Vggt> student_;
   model::NamedTensors trainable_;
   std::vector<at::Tensor> source_branch_, target_branch_;
+  // Gradient routing (GateStats::gradients): each trainable tensor's group, and the adapters'
+  // (lora_A, lora_B) pairs.
+  std::vector<std::pair<model::ParameterGroup, at::Tensor>> grouped_;
+  std::vector<std::pair<at::Tensor, at::Tensor>> adapters_;
   std::unique_ptr<training::AdamW> adam_;
   std::unique_ptr<ReferenceCache> reference_;
 };
