@@ -95,6 +95,7 @@ TEST(StableDigest, IsFnv1a64) {
   b.mutable_run()->set_dir("x");
   b.mutable_pipeline()->set_domain_id(7);  // placement does not change results
   b.mutable_logging()->set_level("debug");
+  b.mutable_study()->add_seeds(4);  // nor does the study around the run
   EXPECT_EQ(ConfigFingerprint(a, "colon3r"), ConfigFingerprint(b, "colon3r"));
   b.set_seed(3);
   EXPECT_NE(ConfigFingerprint(a, "colon3r"), ConfigFingerprint(b, "colon3r"));

@@ -110,7 +110,7 @@ TEST_F(CliStudyTest, ATwoSeedStudyWritesBothTablesAndSurvivesAKill) {
   EXPECT_THAT(j["selection"]["chosen_on"].get<std::string>(), HasSubstr("validation/invivo"));
   const std::string chosen = j["selection"]["chosen"];
   EXPECT_TRUE(chosen == "0.25" || chosen == "1.0") << chosen;
-  EXPECT_EQ(j["selection"]["validation_cv"].size(), 2u);
+  EXPECT_EQ(j["selection"]["validation_cv_rel"].size(), 2u);
   for (const char* set : {"phantom", "invivo"}) {
     const auto& res = j["results"][set];
     for (const char* arm : {"theta0", "source_only", "colon3r"}) {

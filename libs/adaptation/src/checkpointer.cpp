@@ -45,6 +45,7 @@ std::string ConfigFingerprint(const config::Colon3rConfig& config, const std::st
   c.mutable_run()->clear_checkpoint_every();
   c.clear_pipeline();
   c.clear_map();
+  c.clear_study();  // which seeds, modes and held-out sets a study has does not change a run
   std::string text;
   c.SerializeToString(&text);
   return name + ":" + StableDigest(text);

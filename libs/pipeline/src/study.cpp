@@ -48,6 +48,9 @@ using WindowValues = std::map<std::string, std::vector<double>>;
 
 Json NumberOrNull(double v) { return std::isfinite(v) ? Json(v) : Json(); }
 
+// Besides the metrics, "cv_rel" = CV / the window's median predicted depth: the cross-view
+// residual in units of the scene's depth, which the selection compares (CV itself falls when a
+// model merely predicts smaller depths, and L_cv with a large weight does exactly that).
 WindowValues FromEvaluationJson(const Json& j) {
   WindowValues out;
   for (const auto& w : j.at("per_window")) {
@@ -56,6 +59,13 @@ WindowValues FromEvaluationJson(const Json& j) {
       const Json& v = w.at(m.name);
       out[m.name].push_back(v.is_number() ? v.get<double>() : kNaN);
     }
+    double rel = kNaN;
+    if (w.contains("cv") && w["cv"].is_number() && w.contains("descriptive") &&
+        w["descriptive"].contains("depth_median") && w["descriptive"]["depth_median"].is_number()) {
+      const double median = w["descriptive"]["depth_median"].get<double>();
+      if (median > 0) rel = w["cv"].get<double>() / median;
+    }
+    out["cv_rel"].push_back(rel);
   }
   return out;
 }
@@ -272,12 +282,13 @@ Status Study::Select(StudySelectionRecord* record) {
     ASSIGN_OR_RETURN(const WindowValues v,
                      Evaluate(weights, "study.validation", config_.study().validation(),
                               /*drop_labels=*/true, dir + "/validation.json"));
-    const auto cv = v.find("cv");
+    const auto cv = v.find("cv_rel");
     if (cv == v.end()) return InternalError("study.validation: no CV computed");
     record->windows = static_cast<int64_t>(cv->second.size());
     const double mean = MeanOf(cv->second);
     record->validation_cv.push_back(mean);
-    log_->info("study select {} = {}: validation CV {:.5f} ({} windows of {})", sel.field(),
+    log_->info("study select {} = {}: validation CV / median depth {:.5f} ({} windows of {})",
+               sel.field(),
                record->values[i], mean, record->windows, record->split);
     if (std::isfinite(mean) && mean < best) {
       best = mean;
@@ -445,10 +456,11 @@ std::string StudyToJson(const StudySummary& s) {
     for (double v : s.selection.validation_cv) cv.push_back(NumberOrNull(v));
     j["selection"] = {{"field", s.selection.field},
                       {"values", s.selection.values},
-                      {"validation_cv", cv},
+                      {"validation_cv_rel", cv},
                       {"chosen", s.selection.chosen},
                       {"chosen_on", "study.validation: " + s.selection.split},
-                      {"criterion", "lowest mean CV (label-free), mode " + s.selection.mode +
+                      {"criterion", "lowest mean CV / median predicted depth (label-free, "
+                                    "scale-free), mode " + s.selection.mode +
                                         ", seed " + std::to_string(s.selection.seed)},
                       {"validation_windows", s.selection.windows}};
   } else {

@@ -86,7 +86,8 @@ std::string Header(const StudySummary& s) {
        "interval ("
     << s.resamples << " resamples); config " << s.config_path << ".\n";
   if (s.selection.used) {
-    o << "Chosen on the validation split " << s.selection.split << " (label-free CV, mode "
+    o << "Chosen on the validation split " << s.selection.split
+      << " (lowest label-free CV / median depth, mode "
       << s.selection.mode << ", seed " << s.selection.seed << "): " << s.selection.field << " = "
       << s.selection.chosen << ".\n";
   } else {
@@ -235,7 +236,8 @@ cv::Mat MetricPlot(const StudySet& set, const std::string& metric) {
       }
       cv::line(img, {c.x - 8, c.y}, {c.x + 8, c.y}, kInk, 2);
     }
-    Text(&img, ArmLabel(set.arms[i].arm).substr(0, 14), {a.At(x, lo).x - 45, h - 40}, 0.42);
+    const std::string label = set.arms[i].arm == "theta0" ? "Theta_0" : ArmLabel(set.arms[i].arm);
+    Text(&img, label.substr(0, 14), {a.At(x, lo).x - 45, h - 40}, 0.42);
   }
   return img;
 }

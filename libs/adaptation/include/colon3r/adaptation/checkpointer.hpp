@@ -39,7 +39,8 @@ namespace colon3r::adaptation {
 std::string StableDigest(const std::string& bytes);
 
 // "<name>:<digest>" of what must match for a resume to be exact: the configuration without the
-// fields that do not change results (logging, run.checkpoint_every, the pipeline placement).
+// fields that do not change results (logging, run.checkpoint_every, the pipeline placement, the
+// map, the study around the run).
 std::string ConfigFingerprint(const config::Colon3rConfig& config, const std::string& name);
 
 struct StateFile {

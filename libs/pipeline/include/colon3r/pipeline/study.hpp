@@ -7,7 +7,9 @@
 // bootstrap interval and the number of seeds where the mode helps (metrics/study_stats.hpp).
 //
 // A stage-2 setting may be chosen first (`study.select`): each candidate value runs `select.mode`
-// on seed `select.seed` and is scored by the mean cross-view residual CV on `study.validation` (target
+// on seed `select.seed` and is scored by the mean cross-view residual relative to the window's
+// median predicted depth (CV / median depth: CV alone rewards a model that shrinks its depths) on
+// `study.validation` (target
 // windows of sequences neither trained on nor evaluated; their labels are dropped before scoring,
 // so the choice is one a real in-vivo target allows); the value with the lowest CV is then used
 // for every seed and mode. The evaluation sets never influence any setting.
@@ -71,7 +73,7 @@ struct StudySelectionRecord {
   uint64_t seed = 0;
   int64_t windows = 0;
   std::vector<std::string> values;
-  std::vector<double> validation_cv; // per value
+  std::vector<double> validation_cv; // per value: mean CV / median predicted depth
   std::string chosen;
 };
 
