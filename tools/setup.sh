@@ -5,6 +5,7 @@ set -euo pipefail
 PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config git
   libtorch-dev            # LibTorch 1.13 (CPU)
+  libgloo-dev             # headers of the Gloo collectives inside LibTorch (data-parallel student)
   libeigen3-dev           # small fixed-size geometry
   libprotobuf-dev protobuf-compiler  # configuration schemas
   libspdlog-dev libfmt-dev           # logging

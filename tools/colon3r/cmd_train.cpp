@@ -29,6 +29,10 @@ Result<pipeline::TrainOptions> OptionsFromFlags(const Flags& flags) {
   }
   options.resume = !flags.GetSwitch("fresh");
   if (flags.Has("init")) options.init_weights = flags.Get("init");
+  if (flags.Has("rank")) {
+    ASSIGN_OR_RETURN(const long long rank, flags.GetIntAtLeast("rank", 0));
+    options.rank = static_cast<int>(rank);
+  }
   return options;
 }
 
@@ -90,11 +94,15 @@ Command AdaptCommand() {
                    false, false, ""});
   flags.push_back({"init", "Theta_0 weights (default <run>/checkpoints/theta0.safetensors)", false,
                    false, ""});
+  flags.push_back({"rank",
+                   "this process's rank in pipeline.data_parallel (0 .. ranks - 1; rank 0 writes "
+                   "the log, state and weights)",
+                   false, false, ""});
   return {"adapt",
           "stage 2: reliability-gated teacher-student adaptation to the target "
           "(<run>/checkpoints/<mode>.safetensors, gate log <run>/logs/<mode>.jsonl)",
           "colon3r adapt --config FILE [--mode M] [--init W] [--run-dir DIR] [--stop-after K] "
-          "[--fresh]",
+          "[--fresh] [--rank R]",
           flags, &RunAdapt};
 }
 

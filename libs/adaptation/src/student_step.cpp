@@ -2,6 +2,8 @@
 
 #include "colon3r/adaptation/trainer_state.hpp"
 
+#include "colon3r/adaptation/data_parallel.hpp"
+
 #include <c10/core/GradMode.h>
 #include <c10/util/Exception.h>
 
@@ -157,17 +159,35 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   s.source_windows = in.source_indices;
   adam_->ZeroGrad();
   // Source terms: (1/M_s) sum_v L_src^(v) -> {LoRA, cam, depth, point}.
+  const bool shared = dp_ != nullptr && dp_->ranks() > 1;
   for (int64_t v = 0; v < ms; ++v) {
+    if (shared && !dp_->OwnsSource(v)) continue;  // another rank's microbatch
     ASSIGN_OR_RETURN(auto losses, SourceLoss(*student_, *in.source[v], run_.device,
                                              run_.config.source().normalize_scale(), run_.forward));
     const at::Tensor objective = losses.at("objective") / static_cast<double>(ms);
     s.l_src += Item(objective);
     RETURN_IF_ERROR(model::AccumulateGradients(objective, source_branch_));
   }
+  if (shared) {
+    // The source gradient and loss of the whole update: the sum of every rank's microbatches.
+    std::vector<at::Tensor> parts = DefinedGrads();
+    parts.push_back(at::full({1}, s.l_src, at::TensorOptions().dtype(at::kDouble)));
+    RETURN_IF_ERROR(dp_->AllReduceSum(parts));
+    s.l_src = parts.back().item<double>();
+    parts.pop_back();
+    SetGrads(parts);
+  }
   s.loss = s.l_src;
   s.gradients.measured = true;
   s.gradients.source = NormsOf(GroupSquares(grouped_));
   if (!run_.traits.target) {
+    StepAndMeasureLora(s);
+    return s;
+  }
+  if (shared && !dp_->OwnsTarget()) {
+    // The target microbatch is rank 0's: take its gradient (this rank adds zeros), then step.
+    ASSIGN_OR_RETURN(std::vector<at::Tensor> target, ShareTargetGradient(nullptr));
+    (void)target;
     StepAndMeasureLora(s);
     return s;
   }
@@ -222,17 +242,24 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   ASSIGN_OR_RETURN(at::Tensor l_anc, training::ComputeAnchorLoss(sp.depth, ref_depth, {}));
   const at::Tensor l_tgt =
       s.lambda_t * (cv.loss + run_.config.adaptation().lambda_anc() * l_anc);
-  std::vector<at::Tensor> source_grads(grouped_.size());  // the target part = total - source
-  {
-    c10::NoGradGuard no_grad;
-    for (size_t i = 0; i < grouped_.size(); ++i) {
-      const at::Tensor& g = grouped_[i].second.grad();
-      if (g.defined()) source_grads[i] = g.to(at::kDouble);
+  if (shared) {
+    // The target gradient alone (the grads cleared first), shared with the other ranks, then
+    // added to the source sum: the same float32 addition as the single-rank path below.
+    ASSIGN_OR_RETURN(const std::vector<at::Tensor> target, ShareTargetGradient(&l_tgt));
+    s.gradients.target = target_norms_;
+    (void)target;
+  } else {
+    std::vector<at::Tensor> source_grads(grouped_.size());  // the target part = total - source
+    {
+      c10::NoGradGuard no_grad;
+      for (size_t i = 0; i < grouped_.size(); ++i) {
+        const at::Tensor& g = grouped_[i].second.grad();
+        if (g.defined()) source_grads[i] = g.to(at::kDouble);
+      }
     }
+    RETURN_IF_ERROR(model::AccumulateGradients(l_tgt, target_branch_));
+    s.gradients.target = NormsOf(GroupSquares(grouped_, &source_grads));
   }
-  RETURN_IF_ERROR(model::AccumulateGradients(l_tgt, target_branch_));
-  s.gradients.target = NormsOf(GroupSquares(grouped_, &source_grads));
-  source_grads.clear();
   s.loss += Item(l_tgt);
   StepAndMeasureLora(s);
   // The gate's Delta_scale: the post-update student on the same window against the reference.
@@ -248,6 +275,40 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   s.rho_n = rel.rho_n;
   s.w_seq_reason = rel.reason;
   return s;
+}
+
+std::vector<at::Tensor> StudentTrainer::DefinedGrads() const {
+  std::vector<at::Tensor> out;
+  for (const auto& [group, p] : grouped_) {
+    const at::Tensor& g = p.grad();
+    out.push_back(g.defined() ? g : at::zeros_like(p));
+  }
+  return out;
+}
+
+void StudentTrainer::SetGrads(const std::vector<at::Tensor>& grads) {
+  c10::NoGradGuard no_grad;
+  for (size_t i = 0; i < grouped_.size(); ++i) {
+    grouped_[i].second.mutable_grad() = grads[i].contiguous();
+  }
+}
+
+Result<std::vector<at::Tensor>> StudentTrainer::ShareTargetGradient(const at::Tensor* l_tgt) {
+  std::vector<at::Tensor> totals = DefinedGrads();
+  {
+    c10::NoGradGuard no_grad;
+    for (auto& t : totals) t = t.clone();
+    for (auto& [group, p] : grouped_) p.mutable_grad() = at::zeros_like(p);
+  }
+  if (l_tgt != nullptr) RETURN_IF_ERROR(model::AccumulateGradients(*l_tgt, target_branch_));
+  std::vector<at::Tensor> target = DefinedGrads();
+  RETURN_IF_ERROR(dp_->AllReduceSum(target));
+  SetGrads(target);
+  target_norms_ = NormsOf(GroupSquares(grouped_));
+  c10::NoGradGuard no_grad;
+  for (size_t i = 0; i < totals.size(); ++i) totals[i].add_(target[i]);
+  SetGrads(totals);
+  return target;
 }
 
 void StudentTrainer::StepAndMeasureLora(GateStats& s) {

@@ -269,6 +269,12 @@ std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
   require(m.tsdf_truncation_cm() > m.tsdf_voxel_cm(), "map.tsdf_truncation_cm",
           "must be > map.tsdf_voxel_cm");
   require(m.write_every() >= 0, "map.write_every", "must be >= 0");
+  const auto& dp = p.data_parallel();
+  require(dp.ranks() >= 1 && dp.ranks() <= 1024, "pipeline.data_parallel.ranks",
+          "must be in [1, 1024]");
+  require(dp.timeout_s() > 0, "pipeline.data_parallel.timeout_s", "must be > 0");
+  require(dp.store().rfind(':') != std::string::npos && dp.store().rfind(':') > 0,
+          "pipeline.data_parallel.store", "must be host:port");
   const auto& st = c.study();
   std::set<std::string> set_names;
   for (int i = 0; i < st.eval_size(); ++i) {

@@ -142,6 +142,7 @@ class Study {
   Result<data::WindowDataset*> Dataset(const std::string& name, const config::DatasetConfig& d,
                                        bool drop_labels);
   Status Select(StudySelectionRecord* record);
+  Status AdoptSelectionRun(uint64_t seed, const std::string& mode);
   void Step(const std::string& what, bool executed);
 
   config::Colon3rConfig config_;  // with the selected setting once chosen
@@ -149,6 +150,7 @@ class Study {
   std::shared_ptr<spdlog::logger> log_;
   std::map<std::string, std::unique_ptr<data::WindowDataset>> datasets_;
   std::optional<model::VggtConfig> model_config_;  // Theta_0's, once stage 1 exists
+  std::string chosen_dir_;  // the selection run of the chosen value (it is a seed's run too)
   int64_t steps_total_ = 0, steps_done_ = 0, steps_executed_ = 0;
   double executed_seconds_ = 0;
   std::chrono::steady_clock::time_point step_start_ = std::chrono::steady_clock::now();
@@ -252,6 +254,27 @@ Result<WindowValues> Study::Evaluate(const std::string& weights, const std::stri
   return FromEvaluationJson(Json::parse(json));
 }
 
+// The selection run of the chosen value is exactly the run of (select.seed, select.mode) with
+// the chosen setting (same configuration but for run.dir, same Theta_0): its weights and log are
+// copied into the seed's folder instead of training it again.
+Status Study::AdoptSelectionRun(uint64_t seed, const std::string& mode) {
+  if (chosen_dir_.empty()) return OkStatus();
+  const std::string name = AdaptationRunName(mode);
+  const std::string weights = "/checkpoints/" + name + ".safetensors";
+  const std::string log = "/logs/" + name + ".jsonl";
+  const std::string to = SeedDir(seed);
+  if (fs::exists(to + weights) || !fs::exists(chosen_dir_ + weights)) return OkStatus();
+  RETURN_IF_ERROR(MakeDirectories(to + "/checkpoints"));
+  RETURN_IF_ERROR(MakeDirectories(to + "/logs"));
+  for (const std::string& file : {log, weights}) {  // the weights last: they mark the run done
+    ASSIGN_OR_RETURN(const std::string bytes, ReadFileToString(chosen_dir_ + file));
+    RETURN_IF_ERROR(WriteFileAtomically(to + file, bytes));
+  }
+  log_->info("study seed {} {}: the selection run {} (chosen value) is this run", seed, mode,
+             chosen_dir_);
+  return OkStatus();
+}
+
 Status Study::Select(StudySelectionRecord* record) {
   const config::StudySelection& sel = config_.study().select();
   const uint64_t seed = sel.seed();
@@ -293,6 +316,7 @@ Status Study::Select(StudySelectionRecord* record) {
     if (std::isfinite(mean) && mean < best) {
       best = mean;
       record->chosen = record->values[i];
+      chosen_dir_ = dir;
     }
   }
   if (record->chosen.empty()) {
@@ -356,6 +380,9 @@ Result<StudySummary> Study::Run(const std::string& config_path) {
     if (!config_.model().weights().empty()) weights.emplace_back("pretrained", config_.model().weights());
     weights.emplace_back("theta0", theta0);
     for (const std::string& mode : options_.modes) {
+      if (st.has_select() && seed == st.select().seed() && mode == st.select().mode()) {
+        RETURN_IF_ERROR(AdoptSelectionRun(seed, mode));
+      }
       ASSIGN_OR_RETURN(std::string w,
                        Stage2(SeedConfig(seed, SeedDir(seed)), mode, SeedDir(seed), theta0));
       weights.emplace_back(mode, std::move(w));

@@ -12,6 +12,7 @@
 #include <optional>
 
 #include "colon3r/adaptation/checkpointer.hpp"
+#include "colon3r/adaptation/data_parallel.hpp"
 #include "colon3r/adaptation/run.hpp"
 #include "colon3r/adaptation/sampler.hpp"
 #include "colon3r/adaptation/student_step.hpp"
@@ -214,6 +215,22 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
 
   ASSIGN_OR_RETURN(std::unique_ptr<adaptation::StudentTrainer> student,
                    adaptation::StudentTrainer::Create(run));
+  // Data-parallel ranks (pipeline.data_parallel): rank 0 is the run (teacher, gate, logs, state,
+  // weights); the others only add their microbatches' gradients.
+  const auto& dp_config = config.pipeline().data_parallel();
+  std::unique_ptr<adaptation::DataParallel> dp;
+  if (dp_config.ranks() > 1 || options.rank != 0) {
+    adaptation::DataParallelOptions dpo;
+    dpo.store = dp_config.store();
+    dpo.rank = options.rank;
+    dpo.ranks = dp_config.ranks();
+    dpo.timeout_s = dp_config.timeout_s();
+    log->info("data_parallel rank={} ranks={} store={} (waiting for every rank)", dpo.rank,
+              dpo.ranks, dpo.store);
+    ASSIGN_OR_RETURN(dp, adaptation::DataParallel::Connect(dpo));
+    student->SetDataParallel(dp.get());
+  }
+  const bool lead = dp == nullptr || dp->rank() == 0;  // writes and gates
   // The teacher: Theta_0 with the student's fresh adapters; its trainable tensors are the
   // TeacherState the gate's decisions move.
   ASSIGN_OR_RETURN(adaptation::Teacher loaded_teacher, adaptation::LoadTeacherWithState(run));
@@ -240,7 +257,11 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
   state.tensors.clear();
   result.resumed_from = first;
   result.updates_done = first;  // a finished run started again does no update
-  ASSIGN_OR_RETURN(RunLog run_log, RunLog::Open(run.log_path, first));
+  std::optional<RunLog> run_log;
+  if (lead) {
+    ASSIGN_OR_RETURN(RunLog opened, RunLog::Open(run.log_path, first));
+    run_log.emplace(std::move(opened));
+  }
   log->info("adapt mode={} init={} source_windows={} target_windows={} updates={} M_s={} K_h={} "
             "peak_lr={} lora_rank={} lora_blocks={} target_camera={} device={}",
             run.name, run.init, source.size(), target.size(), run.updates,
@@ -256,7 +277,7 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
     in.source_indices = sampler.SourceWindows(k);
     for (int64_t i : in.source_indices) in.source.push_back(&source.window(i));
     adaptation::ReliabilityMap map;
-    if (run.traits.target) {
+    if (run.traits.target && lead) {
       in.target_index = sampler.Target(k);
       in.target = &target.window(in.target_index);
       ASSIGN_OR_RETURN(const adaptation::TeacherPrediction prediction,
@@ -269,15 +290,15 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
     }
     ASSIGN_OR_RETURN(const adaptation::GateStats stats, student->Step(in));
     std::optional<training::GateDecision> decision;
-    if (run.traits.target) {
+    if (run.traits.target && lead) {
       decision = gate.Decide(k, stats.s_k, stats.delta_scale);
       RETURN_IF_ERROR(teacher.Apply(*decision, student->trainable()));
     }
-    RETURN_IF_ERROR(run_log.Write(adaptation::UpdateLogLine(run.name, stats, decision)));
+    if (run_log) RETURN_IF_ERROR(run_log->Write(adaptation::UpdateLogLine(run.name, stats, decision)));
     result.final_loss = stats.loss;
     progress.Update(k, adaptation::UpdateSummary(stats, decision));
     const bool stop = options.stop_after > 0 && k >= options.stop_after;
-    if (k % every == 0 || k == run.updates || stop) {
+    if (lead && (k % every == 0 || k == run.updates || stop)) {
       RETURN_IF_ERROR(adaptation::WriteAdaptationState(
           state, k, *student, run.traits.target ? &teacher : nullptr,
           run.traits.target ? std::optional<training::GateState>(gate.State()) : std::nullopt));
@@ -292,7 +313,7 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
   result.rejected = gate.rejected();
   result.teacher_version = gate.teacher_version();
   result.seconds = progress.Elapsed();
-  if (result.updates_done < run.updates) return result;
+  if (result.updates_done < run.updates || !lead) return result;
   result.weights_path = run.weights_path;
   RETURN_IF_ERROR(student->SaveMergedWeights(run.weights_path, adaptation::FinalWeightsMetadata(run)));
   log->info("adapt done mode={} weights={} updates={} accepted={} rejected={} teacher_version={} "

@@ -29,6 +29,8 @@
 
 namespace colon3r::adaptation {
 
+class DataParallel;
+
 // Reference (Theta_0) depths of target windows, computed once per window while it stays among the
 // `capacity` most recently used. Values do not depend on the capacity (a window that fell out is
 // predicted again, deterministically).
@@ -67,8 +69,15 @@ class StudentTrainer {
   static Result<std::unique_ptr<StudentTrainer>> Create(const AdaptationRun& run);
 
   // One update (see the file comment). InvalidArgument when the inputs do not match the mode
-  // (target or reliability missing, a map of another window or update).
+  // (target or reliability missing, a map of another window or update). With a data-parallel
+  // group of several ranks, this rank computes only its microbatches (data_parallel.hpp) and the
+  // gradients are summed over the ranks before the step; a rank other than 0 is given no target
+  // (inputs.target null) and its returned statistics are its own partial ones (rank 0's are the
+  // update's). Unavailable when a peer rank is lost.
   Result<GateStats> Step(const StudentInputs& inputs);
+
+  // Shares every Step with the ranks of `dp` (not owned; null = alone, the default).
+  void SetDataParallel(DataParallel* dp) { dp_ = dp; }
 
   // "student.<name>" for every parameter and "adam.<...>" for the optimiser state.
   std::vector<std::pair<std::string, at::Tensor>> StateTensors() const;
@@ -86,6 +95,12 @@ class StudentTrainer {
   explicit StudentTrainer(const AdaptationRun& run) : run_(run) {}
   // adam_->Step, recording the LoRA parameters' change and LoRA's weight change in s.gradients.
   void StepAndMeasureLora(GateStats& s);
+  // Every trainable tensor's gradient (zeros where none), in grouped_ order; and the reverse.
+  std::vector<at::Tensor> DefinedGrads() const;
+  void SetGrads(const std::vector<at::Tensor>& grads);
+  // Data-parallel: the target terms' gradient (of `l_tgt` on the owner, zeros elsewhere) summed
+  // over the ranks and added to the source gradient; its norms in target_norms_.
+  Result<std::vector<at::Tensor>> ShareTargetGradient(const at::Tensor* l_tgt);
 
   const AdaptationRun& run_;
   std::shared_ptr<model::Vggt> student_;
@@ -95,6 +110,8 @@ class StudentTrainer {
   // (lora_A, lora_B) pairs.
   std::vector<std::pair<model::ParameterGroup, at::Tensor>> grouped_;
   std::vector<std::pair<at::Tensor, at::Tensor>> adapters_;
+  DataParallel* dp_ = nullptr;
+  GradientNorms target_norms_;
   std::unique_ptr<training::AdamW> adam_;
   std::unique_ptr<ReferenceCache> reference_;
 };

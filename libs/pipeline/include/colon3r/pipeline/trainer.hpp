@@ -53,6 +53,10 @@ struct TrainOptions {
   bool resume = true;
   // Stage 2 only: Theta_0; empty = <run>/checkpoints/theta0.safetensors.
   std::string init_weights;
+  // Stage 2 only: this process's rank among pipeline.data_parallel.ranks (`colon3r adapt
+  // --rank`). Rank 0 writes the log, the state files and the weights; the others share the
+  // updates' microbatches and write nothing (adaptation/data_parallel.hpp).
+  int rank = 0;
 };
 
 struct TrainResult {
