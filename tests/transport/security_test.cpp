@@ -98,8 +98,9 @@ ParticipantOptions Options(uint32_t domain, const std::string& identity, const s
   return options;
 }
 
-// A child process running SecurityPeer.DISABLED_Run: `role` is "read" (takes TargetWindow, exits
-// kPeerReceived or kPeerReceivedNothing after `seconds`) or "write" (writes PatternWindow
+// A child process running SecurityPeer.DISABLED_Run: `role` is "read" or "read6" (takes
+// TargetWindow, exits kPeerReceived after 1 / 6 pattern windows or kPeerReceivedNothing after
+// `seconds`) or "write" (writes PatternWindow
 // sequence = `identity` or "plain" every 100 ms for `seconds`), secure as `identity` or plain
 // when "". SIGKILL'ed and reaped by the destructor if still running.
 class SecurityPeer : public testing::SelfPeerProcess {
@@ -147,11 +148,16 @@ TEST(SecurityPeer, DISABLED_Run) {
   auto reader = Reader<WindowMsg>::Create(*participant, kTargetWindowTopic, QosClass::kWork,
                                           "run-a");
   if (!reader.ok()) fail(reader.status());
+  // "read": exit at the first pattern window; "read6": at the sixth, so that the writer's windows
+  // keep going on the wire while this reader is matched (a capture that lost some datagrams to
+  // a loaded machine still has others of the frames).
+  const int wanted = role == "read6" ? 6 : 1;
+  int received = 0;
   while (std::chrono::steady_clock::now() < until) {
     auto taken = reader->Take();
     if (!taken.ok()) fail(taken.status());
     for (const WindowMsg& window : *taken) {
-      if (HasPatternImages(window)) std::_Exit(kPeerReceived);
+      if (HasPatternImages(window) && ++received >= wanted) std::_Exit(kPeerReceived);
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
@@ -308,8 +314,10 @@ class LoopbackCapture {
   LoopbackCapture(const std::string& pcap, const std::string& log, uint32_t domain)
       : log_(log) {
     const int base = 7400 + 250 * static_cast<int>(domain);
-    std::vector<std::string> args = {"tcpdump", "-i", "lo", "-n", "-U", "-s", "0", "-w", "-",
-                                     "udp", "portrange",
+    // -B 65536: a 64 MiB kernel capture buffer (the default 2 MiB overflows while a loaded
+    // machine keeps tcpdump off the CPU, and the dropped datagrams are exactly the frame's).
+    std::vector<std::string> args = {"tcpdump", "-i", "lo", "-n", "-U", "-s", "0", "-B", "65536",
+                                     "-w", "-", "udp", "portrange",
                                      std::to_string(base) + "-" + std::to_string(base + 249)};
     std::vector<char*> argv;
     for (std::string& a : args) argv.push_back(a.data());
@@ -391,7 +399,7 @@ void CaptureOneFrame(const std::string& identity, const std::string& reader_iden
   ASSERT_OK_AND_ASSIGN(auto participant, Participant::Create(Options(domain, identity, pki)));
   ASSERT_OK_AND_ASSIGN(auto writer, Writer<WindowMsg>::Create(participant, kTargetWindowTopic,
                                                               QosClass::kWork));
-  SecurityPeer reader("read", domain, reader_identity, pki,
+  SecurityPeer reader("read6", domain, reader_identity, pki,
                       static_cast<int>(kDeliveryTimeout.count()));
   ASSERT_TRUE(reader.started());
   WriteUntil(writer, [&] { return reader.Exited().has_value(); }, kDeliveryTimeout);
@@ -409,11 +417,12 @@ void CaptureOneFrame(const std::string& identity, const std::string& reader_iden
   out->tcpdump_log = capture.Log();
 }
 
-// DISABLED in the suite until its control is understood: run alone it passes, but in a full
-// parallel ctest run the plain control's capture (47 KB, frame delivered) was seen three times in
-// a row without the frame's bytes. Run it by hand: transport_test --gtest_also_run_disabled_tests
-// --gtest_filter='DdsSecurity.DISABLED_NoFrameBytes*'.
-TEST(DdsSecurity, DISABLED_NoFrameBytesAppearInClearOnTheWireButDoWithoutSecurity) {
+// Once disabled: in a full parallel ctest run the plain control's capture (47 KB, frame delivered)
+// was seen three times without the frame's bytes. The cause: the reader exited at its first
+// sample, so the writer's later windows had no matched reader and never went on the wire, and the
+// one datagram train that did could be dropped by tcpdump's 2 MiB kernel buffer while the loaded
+// machine kept tcpdump off the CPU. Now the reader takes six windows and the buffer is 64 MiB.
+TEST(DdsSecurity, NoFrameBytesAppearInClearOnTheWireButDoWithoutSecurity) {
   if (!TcpdumpInstalled()) {
     GTEST_SKIP() << "tcpdump is not installed (tools/setup.sh installs it): the wire cannot be "
                     "checked here";
