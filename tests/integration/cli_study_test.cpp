@@ -86,8 +86,11 @@ class CliStudyTest : public ::testing::Test {
     ASSERT_TRUE(c.good());
   }
 
+  // At info level whatever COLON3R_LOG_LEVEL says (ctest sets warn): the progress lines are
+  // part of what is checked.
   std::string Study(const std::string& out) const {
-    return Cli("study --config " + config_ + " --seeds 0,1 --modes colon3r,source_only --out " + out);
+    return "env COLON3R_LOG_LEVEL=info " +
+           Cli("study --config " + config_ + " --seeds 0,1 --modes colon3r,source_only --out " + out);
   }
 
   TempDir dir_;
