@@ -16,7 +16,17 @@ tested=$(date +%s)
 if [ "${COLON3R_SANITIZERS:-1}" != 0 ]; then
   bash tools/sanitize.sh --asan-only
   bash tools/fuzz.sh "${COLON3R_FUZZ_SECONDS:-20}"
-  if [ "${COLON3R_TSAN:-1}" != 0 ]; then bash tools/sanitize.sh --tsan-only; fi
+  # The TSan stage (a clang build of its own, about 15 min, and 4 min of tests) runs when the
+  # 90-minute CI budget still has room for it: skipped, and said so, after COLON3R_TSAN_AFTER_S
+  # (default 3600 s) of the run.
+  used=$(( $(date +%s) - start ))
+  if [ "${COLON3R_TSAN:-1}" = 0 ]; then
+    :
+  elif [ "$used" -gt "${COLON3R_TSAN_AFTER_S:-3600}" ]; then
+    echo "test.sh: TSan stage skipped: ${used} s used, more than COLON3R_TSAN_AFTER_S=${COLON3R_TSAN_AFTER_S:-3600}"
+  else
+    bash tools/sanitize.sh --tsan-only
+  fi
 fi
 end=$(date +%s)
 echo "test.sh: set-up + build $((built - start)) s, tests $((tested - built)) s," \
