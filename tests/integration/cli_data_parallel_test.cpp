@@ -39,6 +39,20 @@ int FreePort() {
   return ntohs(a.sin_port);
 }
 
+// SIGKILLs and reaps the rank processes a test started, whatever way the test leaves (a failed
+// ASSERT included), so that no rank outlives it.
+struct KillOnExit {
+  std::vector<pid_t> pids;
+  ~KillOnExit() {
+    for (pid_t pid : pids) {
+      if (pid > 0 && waitpid(pid, nullptr, WNOHANG) == 0) {
+        kill(pid, SIGKILL);
+        waitpid(pid, nullptr, 0);
+      }
+    }
+  }
+};
+
 class DataParallelTest : public ServicesTest {
  protected:
   void SetUp() override {
@@ -82,6 +96,7 @@ class DataParallelTest : public ServicesTest {
   void RunBoth(const std::string& tag) {
     const pid_t r0 = Start(0, run_dir_ + "." + tag + ".rank0.log");
     const pid_t r1 = Start(1, run_dir_ + "." + tag + ".rank1.log");
+    KillOnExit guard{{r0, r1}};
     const int e1 = Wait(r1, 300), e0 = Wait(r0, 300);
     ASSERT_EQ(e0, 0) << ReadFile(run_dir_ + "." + tag + ".rank0.log");
     ASSERT_EQ(e1, 0) << ReadFile(run_dir_ + "." + tag + ".rank1.log");
@@ -183,6 +198,7 @@ TEST_F(DataParallelTest, ARankKilledMidRunFailsThePeerCleanlyAndBothResumeExactl
   const std::string log0 = run_dir_ + ".kill.rank0.log";
   const pid_t r0 = Start(0, log0);
   const pid_t r1 = Start(1, run_dir_ + ".kill.rank1.log");
+  KillOnExit guard{{r0, r1}};
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::minutes(4);
   while (Lines(run_dir_ + "/logs/colon3r.jsonl") < 4 && std::chrono::steady_clock::now() < deadline) {
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
