@@ -142,6 +142,8 @@ class Study {
   Result<data::WindowDataset*> Dataset(const std::string& name, const config::DatasetConfig& d,
                                        bool drop_labels);
   Status Select(StudySelectionRecord* record);
+  Result<StudySet> SummarizeSet(int s,
+                                const std::map<std::string, std::vector<WindowValues>>& values) const;
   Status AdoptSelectionRun(uint64_t seed, const std::string& mode);
   void Step(const std::string& what, bool executed);
 
@@ -328,6 +330,56 @@ Status Study::Select(StudySelectionRecord* record) {
   return ApplySetting(&config_, sel.field(), record->chosen);
 }
 
+// Table rows of evaluation set `s` from values[arm][seed] (per-window metrics): per arm and
+// metric the seeds' summary, and for each mode the paired comparison with source_only.
+Result<StudySet> Study::SummarizeSet(
+    int s, const std::map<std::string, std::vector<WindowValues>>& values) const {
+  const config::StudyEvalSet& set = config_.study().eval(s);
+  StudySet out;
+  out.name = set.name();
+  out.role = set.role();
+  out.root = set.data().root();
+  const WindowValues& first = values.at("theta0").front();
+  out.windows = first.empty() ? 0 : static_cast<int64_t>(first.begin()->second.size());
+  out.ground_truth = first.count("abs_rel") > 0;
+  std::vector<std::string> arm_names;
+  if (!config_.model().weights().empty()) arm_names.push_back("pretrained");
+  arm_names.push_back("theta0");
+  arm_names.insert(arm_names.end(), options_.modes.begin(), options_.modes.end());
+  for (const std::string& arm : arm_names) {
+    StudyArm a;
+    a.arm = arm;
+    for (const MetricSpec& m : kMetrics) {
+      if (first.count(m.name) == 0) continue;
+      StudyMetric sm;
+      sm.metric = m.name;
+      sm.lower_is_better = m.lower_is_better;
+      std::vector<std::vector<double>> mine, base;
+      for (size_t i = 0; i < options_.seeds.size(); ++i) {
+        const auto& v = values.at(arm)[i].at(m.name);
+        sm.per_seed.push_back(MeanOf(v));
+        mine.push_back(v);
+        base.push_back(values.at("source_only")[i].at(m.name));
+      }
+      sm.summary = metrics::SummarizeSeeds(sm.per_seed);
+      if (arm != "pretrained" && arm != "theta0" && arm != "source_only") {
+        metrics::PairedOptions po;
+        po.lower_is_better = m.lower_is_better;
+        po.resamples = config_.study().bootstrap_resamples();
+        auto p = metrics::ComparePaired(mine, base, po);
+        if (!p.ok()) {
+          return p.status().WithContext("study: " + arm + " vs source_only, " + m.name +
+                                        " on " + set.name());
+        }
+        sm.paired = *p;
+      }
+      a.metrics.push_back(std::move(sm));
+    }
+    out.arms.push_back(std::move(a));
+  }
+  return out;
+}
+
 Result<StudySummary> Study::Run(const std::string& config_path) {
   StudySummary summary;
   summary.config_path = config_path;
@@ -404,49 +456,7 @@ Result<StudySummary> Study::Run(const std::string& config_path) {
   }
 
   for (int s = 0; s < st.eval_size(); ++s) {
-    const config::StudyEvalSet& set = st.eval(s);
-    StudySet out;
-    out.name = set.name();
-    out.role = set.role();
-    out.root = set.data().root();
-    const WindowValues& first = values[s].at("theta0").front();
-    out.windows = first.empty() ? 0 : static_cast<int64_t>(first.begin()->second.size());
-    out.ground_truth = first.count("abs_rel") > 0;
-    std::vector<std::string> arm_names;
-    if (!config_.model().weights().empty()) arm_names.push_back("pretrained");
-    arm_names.push_back("theta0");
-    arm_names.insert(arm_names.end(), options_.modes.begin(), options_.modes.end());
-    for (const std::string& arm : arm_names) {
-      StudyArm a;
-      a.arm = arm;
-      for (const MetricSpec& m : kMetrics) {
-        if (first.count(m.name) == 0) continue;
-        StudyMetric sm;
-        sm.metric = m.name;
-        sm.lower_is_better = m.lower_is_better;
-        std::vector<std::vector<double>> mine, base;
-        for (int64_t i = 0; i < seeds; ++i) {
-          const auto& v = values[s].at(arm)[i].at(m.name);
-          sm.per_seed.push_back(MeanOf(v));
-          mine.push_back(v);
-          base.push_back(values[s].at("source_only")[i].at(m.name));
-        }
-        sm.summary = metrics::SummarizeSeeds(sm.per_seed);
-        if (arm != "pretrained" && arm != "theta0" && arm != "source_only") {
-          metrics::PairedOptions po;
-          po.lower_is_better = m.lower_is_better;
-          po.resamples = summary.resamples;
-          auto p = metrics::ComparePaired(mine, base, po);
-          if (!p.ok()) {
-            return p.status().WithContext("study: " + arm + " vs source_only, " + m.name +
-                                          " on " + set.name());
-          }
-          sm.paired = *p;
-        }
-        a.metrics.push_back(std::move(sm));
-      }
-      out.arms.push_back(std::move(a));
-    }
+    ASSIGN_OR_RETURN(StudySet out, SummarizeSet(s, values[s]));
     summary.sets.push_back(std::move(out));
   }
   summary.tau_sup = config_.adaptation().gate().tau_sup();
