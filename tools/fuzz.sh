@@ -16,7 +16,7 @@ B=${COLON3R_FUZZ_BUILD_DIR:-build-fuzz}
 SECONDS_PER_TARGET=${1:-60}
 shift || true
 TARGETS=("$@")
-[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(safetensors image avi c3vd simcol3d config dds_messages)
+[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(safetensors image avi c3vd simcol3d config state_file dds_messages service_inputs)
 
 bash tools/sanitize.sh --configure-only
 ninja -C "$B" fuzz_replay $(printf 'fuzz_%s ' "${TARGETS[@]}")

@@ -2,8 +2,6 @@
 
 #include <spdlog/spdlog.h>
 
-#include <cmath>
-#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -19,45 +17,6 @@
 
 namespace colon3r::service {
 namespace fs = std::filesystem;
-namespace {
-
-nlohmann::json DecisionLine(const training::GateDecision& d) {
-  return {{"update", d.update},
-          {"action", training::GateActionName(d.action)},
-          {"action_code", static_cast<int>(d.action)},
-          {"q", d.q},
-          {"s_k", std::isfinite(d.s_k) ? nlohmann::json(d.s_k) : nlohmann::json()},
-          {"delta_scale",
-           std::isfinite(d.delta_scale) ? nlohmann::json(d.delta_scale) : nlohmann::json()},
-          {"s_k_bits", DoubleBits(d.s_k)},
-          {"delta_scale_bits", DoubleBits(d.delta_scale)},
-          {"teacher_version", d.teacher_version},
-          {"accepted", d.accepted},
-          {"rejected", d.rejected},
-          {"sup_ok", d.sup_ok},
-          {"scale_ok", d.scale_ok}};
-}
-
-Result<training::GateDecision> ParseDecisionLine(const nlohmann::json& j) {
-  try {
-    training::GateDecision d;
-    d.update = j.at("update").get<int64_t>();
-    d.action = static_cast<training::GateAction>(j.at("action_code").get<int>());
-    d.q = j.at("q").get<bool>();
-    d.s_k = DoubleFromBits(j.at("s_k_bits").get<uint64_t>());
-    d.delta_scale = DoubleFromBits(j.at("delta_scale_bits").get<uint64_t>());
-    d.teacher_version = j.at("teacher_version").get<int64_t>();
-    d.accepted = j.at("accepted").get<int64_t>();
-    d.rejected = j.at("rejected").get<int64_t>();
-    d.sup_ok = j.at("sup_ok").get<bool>();
-    d.scale_ok = j.at("scale_ok").get<bool>();
-    return d;
-  } catch (const nlohmann::json::exception& e) {
-    return DataLossError(std::string("decision line: ") + e.what());
-  }
-}
-
-}  // namespace
 
 Status RunGate(ServiceContext& c) {
   ASSIGN_OR_RETURN(const adaptation::AdaptationMode mode,
@@ -81,17 +40,19 @@ Status RunGate(ServiceContext& c) {
   std::map<int64_t, training::GateDecision> decided;
   ASSIGN_OR_RETURN(std::optional<adaptation::StateFile> state, checkpointer.Read());
   if (state) {
-    const auto g = nlohmann::json::parse(state->metadata["gate"], nullptr, false);
-    if (g.is_discarded() || !g.is_object()) return DataLossError(checkpointer.path() + ": bad 'gate' metadata");
-    training::GateState gs{g.value("last_update", int64_t{-1}), g.value("teacher_version", int64_t{-1}),
-                           g.value("accepted", int64_t{-1}), g.value("rejected", int64_t{-1})};
-    RETURN_IF_ERROR(gate.Restore(gs).WithContext(checkpointer.path()));
+    ASSIGN_OR_RETURN(const adaptation::GateMetadata g,
+                     adaptation::ParseGateMetadata(*state, checkpointer.path()));
+    RETURN_IF_ERROR(gate.Restore(g.gate).WithContext(checkpointer.path()));
     std::ifstream in(log_path);
-    std::string line;
-    while (std::getline(in, line)) {
-      const auto j = nlohmann::json::parse(line, nullptr, false);
-      if (j.is_discarded()) break;
-      ASSIGN_OR_RETURN(training::GateDecision d, ParseDecisionLine(j));
+    int64_t line_number = 0;
+    for (std::string line; std::getline(in, line);) {
+      ++line_number;
+      auto j = nlohmann::json::parse(line, nullptr, false);
+      if (j.is_discarded()) break;  // a line cut by a kill ends the log
+      ASSIGN_OR_RETURN(training::GateDecision d,
+                       ParseGateDecisionLine(JsonFields(
+                           std::move(j), log_path + ":" + std::to_string(line_number),
+                           StatusCode::kDataLoss)));
       if (d.update > gate.last_update()) break;
       decided[d.update] = d;
     }
@@ -132,15 +93,9 @@ Status RunGate(ServiceContext& c) {
       dashboard.state().OnStats(s, DashboardClock::now());
       if (s.update == gate.last_update() + 1) {
         const training::GateDecision d = gate.Decide(s.update, s.s_k, s.delta_scale);
-        RETURN_IF_ERROR(log.Write(DecisionLine(d)));
-        const training::GateState st = gate.State();
+        RETURN_IF_ERROR(log.Write(GateDecisionLine(d)));
         RETURN_IF_ERROR(checkpointer.Write(
-            d.update, {},
-            {{"gate", nlohmann::json{{"last_update", st.last_update},
-                                     {"teacher_version", st.teacher_version},
-                                     {"accepted", st.accepted},
-                                     {"rejected", st.rejected}}
-                          .dump()}}));
+            d.update, {}, {{"gate", adaptation::GateMetadataJson({gate.State(), 0})}}));
         decided[d.update] = d;
         dashboard.state().OnDecision(d, DashboardClock::now());
         c.log->info("decision update={} action={} q={} s_k={:.4f} delta_scale={:.4f} "

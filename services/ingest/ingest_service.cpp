@@ -39,15 +39,9 @@ Status ServeTraining(ServiceContext& c, Heartbeat& heartbeat) {
   RETURN_IF_ERROR(waitset.AttachGuard(*c.stop));
 
   const data::WindowTensors& first = source.window(0);
-  transport::ControlMsg manifest;
-  manifest.run_id = c.run_id;
-  manifest.command = "manifest";
-  manifest.attrs_json = nlohmann::json{{"source_windows", source.size()},
-                                       {"target_windows", target.size()},
-                                       {"frames", first.frames()},
-                                       {"height", first.height()},
-                                       {"width", first.width()}}
-                            .dump();
+  const transport::ControlMsg manifest =
+      ToRunManifestMsg(c.run_id, {source.size(), target.size(), first.frames(), first.height(),
+                                  first.width()});
   RETURN_IF_ERROR(manifest_writer.Write(manifest));
   c.log->info("datasets source_windows={} target_windows={} frames={} size={}x{}", source.size(),
               target.size(), first.frames(), first.width(), first.height());

@@ -25,10 +25,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-struct Manifest {
-  int64_t source_windows = 0, target_windows = 0, frames = 0, height = 0, width = 0;
-};
-
 // The inputs of one update as they arrive.
 struct UpdateInputs {
   std::map<int64_t, data::WindowTensors> source;  // by slot
@@ -44,7 +40,7 @@ class Trainer {
 
  private:
   Status CreateEndpoints();
-  Result<Manifest> AwaitManifest();
+  Result<RunManifest> AwaitManifest();
   Status AwaitServices();
   Status Request(int64_t k);
   Status Collect(int64_t k);
@@ -59,7 +55,7 @@ class Trainer {
   ServiceContext& c_;
   std::optional<adaptation::AdaptationRun> run_;
   std::optional<adaptation::WindowSampler> sampler_;
-  Manifest manifest_;
+  RunManifest manifest_;
   std::optional<transport::Writer<transport::ControlMsg>> control_;
   std::optional<transport::Writer<transport::GateStatsMsg>> stats_writer_;
   std::optional<transport::Reader<transport::WindowMsg>> source_reader_, target_reader_;
@@ -127,20 +123,18 @@ Status Trainer::Serve() {
   return snapshots_->ServeRequests();
 }
 
-Result<Manifest> Trainer::AwaitManifest() {
+Result<RunManifest> Trainer::AwaitManifest() {
   const auto deadline = Clock::now() + std::chrono::milliseconds(static_cast<int64_t>(
                                            c_.config.pipeline().startup_timeout_s() * 1000));
   while (!Stopping()) {
     ASSIGN_OR_RETURN(auto samples, manifest_reader_->Take());
     for (const transport::ControlMsg& m : samples) {
-      const auto a = nlohmann::json::parse(m.attrs_json, nullptr, false);
-      if (a.is_discarded() || !a.is_object()) {
-        c_.log->warn("topic {} field attrs_json: not a JSON object", kRunManifestTopic);
+      Result<RunManifest> parsed = FromRunManifestMsg(m);
+      if (!parsed.ok()) {
+        c_.log->warn("{}; sample ignored", parsed.status().message());
         continue;
       }
-      Manifest mf{a.value("source_windows", int64_t{0}), a.value("target_windows", int64_t{0}),
-                  a.value("frames", int64_t{0}), a.value("height", int64_t{0}),
-                  a.value("width", int64_t{0})};
+      const RunManifest& mf = *parsed;
       if (mf.source_windows < 1 || (run_->traits.target && mf.target_windows < 1) ||
           mf.frames != c_.config.window().frames() || mf.width != run_->image_size) {
         return InvalidArgumentError(
@@ -158,7 +152,7 @@ Result<Manifest> Trainer::AwaitManifest() {
     RETURN_IF_ERROR(Serve());
     RETURN_IF_ERROR(waitset_->Wait(std::chrono::milliseconds(200)).status());
   }
-  return Manifest{};
+  return RunManifest{};
 }
 
 Status Trainer::AwaitServices() {
@@ -189,15 +183,13 @@ Status Trainer::AwaitServices() {
 }
 
 Status Trainer::Request(int64_t k) {
-  transport::ControlMsg m;
-  m.run_id = c_.run_id;
-  m.command = "update";
-  m.update = k;
-  m.attrs_json = nlohmann::json{{"attempt", attempt_},
-                                {"teacher_version", teacher_.version()},
-                                {"incarnation", incarnation_},
-                                {"prefetch", c_.pipelined ? c_.config.pipeline().prefetch() : 0}}
-                     .dump();
+  ControlState request;
+  request.update = k;
+  request.attempt = attempt_;
+  request.teacher_version = teacher_.version();
+  request.incarnation = incarnation_;
+  request.prefetch = c_.pipelined ? c_.config.pipeline().prefetch() : 0;
+  const transport::ControlMsg m = ToUpdateRequest(c_.run_id, request);
   return control_->Write(m);
 }
 

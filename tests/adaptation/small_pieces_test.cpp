@@ -14,6 +14,8 @@
 #include "colon3r/adaptation/update_log.hpp"
 #include "colon3r/idl/colon3r_config.pb.h"
 #include "colon3r/tensor/torch_compat.hpp"
+#include "colon3r/tensor/tensor_io.hpp"
+#include "colon3r/testing/paths.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 
 namespace colon3r::adaptation {
@@ -99,6 +101,34 @@ TEST(StableDigest, IsFnv1a64) {
   EXPECT_EQ(ConfigFingerprint(a, "colon3r"), ConfigFingerprint(b, "colon3r"));
   b.set_seed(3);
   EXPECT_NE(ConfigFingerprint(a, "colon3r"), ConfigFingerprint(b, "colon3r"));
+}
+
+// A state file is read back only as what its writer meant: the update as plain digits, the
+// fingerprint of the same configuration; anything else names the file.
+TEST(StateCheckpointer, ReadsWhatItWroteAndRefusesUpdatesThatAreNotPlainDigits) {
+  const colon3r::testing::TempDir dir;
+  const StateCheckpointer checkpointer(dir.File("s.safetensors"), "ema:00000000000000aa");
+  const auto absent = checkpointer.Read();
+  ASSERT_TRUE(absent.ok()) << absent.status();
+  EXPECT_FALSE(absent->has_value());
+  ASSERT_TRUE(checkpointer.Write(12, {{"w", at::arange(3, at::kFloat)}}, {{"gate", "{}"}}).ok());
+  const auto read = checkpointer.Read();
+  ASSERT_TRUE(read.ok() && read->has_value()) << read.status();
+  EXPECT_EQ((*read)->update, 12);
+  EXPECT_EQ((*read)->metadata.at("gate"), "{}");
+  EXPECT_TRUE((*read)->tensors.at("w").equal(at::arange(3, at::kFloat)));
+
+  EXPECT_THAT(StateCheckpointer(checkpointer.path(), "ema:00000000000000bb").Read().status(),
+              StatusIs(StatusCode::kFailedPrecondition, HasSubstr("another configuration")));
+  // strtoll took " +3" and saturated 20 digits to INT64_MAX.
+  for (const char* update : {" +3", "+3", "-1", "99999999999999999999", "3x", ""}) {
+    ASSERT_TRUE(WriteSafetensorsFile(checkpointer.path(), {},
+                                     {{"update", update}, {"fingerprint", checkpointer.fingerprint()}})
+                    .ok());
+    EXPECT_THAT(checkpointer.Read().status(),
+                StatusIs(StatusCode::kDataLoss, HasSubstr("expected a non-negative integer")))
+        << '"' << update << '"';
+  }
 }
 
 TEST(UpdateLogLine, HoldsTheStatisticsAndTheDecisionWithNaNAsNull) {

@@ -5,18 +5,29 @@
 #   fuzz.<name>.corpus    regressions/<name>/* (inputs that once crashed or hung a parser, and
 #                         hand-made hostile files) all run through without a crash, each refused
 #                         with an error
+#   state_file            a resumable state file (trainer, gate) read back and restored
+#   service_inputs        the JSON a service takes from other processes and from its own logs
 set(_fuzz_targets safetensors image avi c3vd simcol3d config)
 set(_fuzz_deps colon3r::core colon3r::data colon3r::idl_proto)
 set(_fuzz_includes ${PROJECT_SOURCE_DIR}/libs/data/src)
+if(TARGET colon3r::adaptation)
+  list(APPEND _fuzz_targets state_file)
+  set(_fuzz_deps_state_file colon3r::adaptation)  # LibTorch: only the targets that need it link it
+endif()
 if(TARGET colon3r::transport)  # dds_messages reads the transport's private C samples (wire.hpp)
   list(APPEND _fuzz_targets dds_messages)
   list(APPEND _fuzz_deps colon3r::transport colon3r_transport_idl CycloneDDS::ddsc)
   list(APPEND _fuzz_includes ${PROJECT_SOURCE_DIR}/libs/transport/src)
 endif()
+if(TARGET colon3r::service_runtime)
+  list(APPEND _fuzz_targets service_inputs)
+  set(_fuzz_deps_service_inputs colon3r::service_runtime)
+endif()
 
 add_executable(fuzz_replay fuzz_replay.cpp fuzz_support.cpp)
 foreach(t ${_fuzz_targets})
   target_sources(fuzz_replay PRIVATE ${t}_fuzz.cpp)
+  target_link_libraries(fuzz_replay PRIVATE ${_fuzz_deps_${t}})
 endforeach()
 target_link_libraries(fuzz_replay PRIVATE colon3r::flags ${_fuzz_deps})
 target_include_directories(fuzz_replay PRIVATE ${_fuzz_includes})
@@ -35,7 +46,7 @@ set_tests_properties(fuzz.seeds PROPERTIES ENVIRONMENT "COLON3R_LOG_LEVEL=warn")
 if(COLON3R_FUZZ)
   foreach(t ${_fuzz_targets})
     add_executable(fuzz_${t} ${t}_fuzz.cpp fuzz_support.cpp)
-    target_link_libraries(fuzz_${t} PRIVATE colon3r::flags ${_fuzz_deps})
+    target_link_libraries(fuzz_${t} PRIVATE colon3r::flags ${_fuzz_deps} ${_fuzz_deps_${t}})
     target_include_directories(fuzz_${t} PRIVATE ${_fuzz_includes})
     target_compile_definitions(fuzz_${t} PRIVATE COLON3R_LIBFUZZER=1
                                                  COLON3R_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -20,6 +20,7 @@
 
 #include "colon3r/adaptation/mode.hpp"
 #include "colon3r/core/config.hpp"
+#include "colon3r/core/json_fields.hpp"
 #include "colon3r/core/logging.hpp"
 #include "colon3r/idl/colon3r_config.pb.h"
 #include "colon3r/service/runtime.hpp"
@@ -204,8 +205,10 @@ Status RunMonitor(const Flags& flags) {
     for (auto& m : b) alive[m.service] = m;
     ASSIGN_OR_RETURN(auto s, stats.Take());
     for (auto& m : s) {
-      const auto a = nlohmann::json::parse(m.attrs_json, nullptr, false);
-      if (a.is_object()) staleness[m.update] = a.value("staleness", int64_t{0});
+      // The staleness is shown when the trainer sent one; a sample without is shown without.
+      const auto a = JsonFields::Parse(m.attrs_json, "", StatusCode::kInvalidArgument);
+      const Result<int64_t> stale = a.ok() ? a->Int("staleness") : Result<int64_t>(a.status());
+      if (stale.ok()) staleness[m.update] = *stale;
     }
     ASSIGN_OR_RETURN(auto d, gate_log.Take());
     for (auto& m : d) {

@@ -1,11 +1,13 @@
 #include "colon3r/adaptation/checkpointer.hpp"
 
+#include <charconv>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 
 #include "colon3r/core/file_util.hpp"
+#include "colon3r/core/json_fields.hpp"
 #include "colon3r/core/logging.hpp"
 #include "colon3r/core/safetensors.hpp"
 #include "colon3r/idl/colon3r_config.pb.h"
@@ -59,9 +61,10 @@ Result<std::optional<StateFile>> StateCheckpointer::Read() const {
   s.metadata = file.metadata();
   auto it = s.metadata.find("update");
   if (it == s.metadata.end()) return DataLossError(path_ + ": state file has no 'update' metadata");
-  char* end = nullptr;
-  s.update = std::strtoll(it->second.c_str(), &end, 10);
-  if (end == it->second.c_str() || *end != '\0' || s.update < 0) {
+  // Digits only (strtoll would take " +3" and saturate 20 digits to INT64_MAX).
+  const std::string& text = it->second;
+  const auto [end, error] = std::from_chars(text.data(), text.data() + text.size(), s.update);
+  if (text.empty() || text[0] == '-' || error != std::errc() || end != text.data() + text.size()) {
     return DataLossError(path_ + ": metadata 'update' = \"" + it->second +
                          "\": expected a non-negative integer");
   }
@@ -81,6 +84,39 @@ Status StateCheckpointer::Write(int64_t update,
   metadata["update"] = std::to_string(update);
   metadata["fingerprint"] = fingerprint_;
   return WriteSafetensorsFile(path_, tensors, metadata);
+}
+
+std::string GateMetadataJson(const GateMetadata& m) {
+  return nlohmann::json{{"last_update", m.gate.last_update},
+                        {"teacher_version", m.gate.teacher_version},
+                        {"accepted", m.gate.accepted},
+                        {"rejected", m.gate.rejected},
+                        {"teacher_weights_update", m.teacher_weights_update}}
+      .dump();
+}
+
+Result<GateMetadata> ParseGateMetadata(const StateFile& state, const std::string& file) {
+  const auto it = state.metadata.find("gate");
+  if (it == state.metadata.end()) return DataLossError(file + ": state file has no 'gate' metadata");
+  ASSIGN_OR_RETURN(const JsonFields f,
+                   JsonFields::Parse(it->second, file + ": metadata 'gate'", StatusCode::kDataLoss));
+  GateMetadata m;
+  ASSIGN_OR_RETURN(m.gate.last_update, f.Int("last_update"));
+  ASSIGN_OR_RETURN(m.gate.teacher_version, f.Int("teacher_version"));
+  ASSIGN_OR_RETURN(m.gate.accepted, f.Int("accepted"));
+  ASSIGN_OR_RETURN(m.gate.rejected, f.Int("rejected"));
+  ASSIGN_OR_RETURN(m.teacher_weights_update, f.Int("teacher_weights_update", 0));
+  for (const auto& [name, v] : {std::pair{"last_update", m.gate.last_update},
+                                {"teacher_version", m.gate.teacher_version},
+                                {"accepted", m.gate.accepted},
+                                {"rejected", m.gate.rejected},
+                                {"teacher_weights_update", m.teacher_weights_update}}) {
+    if (v < 0) {
+      return DataLossError(file + ": metadata 'gate' field '" + name + "' = " +
+                           std::to_string(v) + ": expected >= 0");
+    }
+  }
+  return m;
 }
 
 std::map<std::string, at::Tensor> WithPrefix(const std::map<std::string, at::Tensor>& all,

@@ -2,7 +2,6 @@
 
 #include <c10/core/GradMode.h>
 #include <c10/util/Exception.h>
-#include <nlohmann/json.hpp>
 
 namespace colon3r::adaptation {
 
@@ -15,15 +14,9 @@ Result<AdaptationState> OpenAdaptationState(const AdaptationRun& run, bool resum
   st.update = state->update;
   st.tensors = std::move(state->tensors);
   if (run.traits.target) {
-    auto g = nlohmann::json::parse(state->metadata["gate"], nullptr, false);
-    if (g.is_discarded() || !g.is_object()) {
-      return DataLossError(run.state_path + ": bad 'gate' metadata");
-    }
-    st.gate.last_update = g.value("last_update", int64_t{-1});
-    st.gate.teacher_version = g.value("teacher_version", int64_t{-1});
-    st.gate.accepted = g.value("accepted", int64_t{-1});
-    st.gate.rejected = g.value("rejected", int64_t{-1});
-    st.teacher_weights_update = g.value("teacher_weights_update", int64_t{0});
+    ASSIGN_OR_RETURN(const GateMetadata g, ParseGateMetadata(*state, run.state_path));
+    st.gate = g.gate;
+    st.teacher_weights_update = g.teacher_weights_update;
     // A resumed teacher's gate must be at the state file's update.
     if (st.gate.last_update != st.update) {
       return DataLossError(run.state_path + ": gate state is at update " +
@@ -44,13 +37,7 @@ Status WriteAdaptationState(const AdaptationState& st, int64_t update,
     for (const auto& [k, t] : teacher->tensors()) tensors.emplace_back("teacher." + k, t.detach());
   }
   if (gate) {
-    meta["gate"] = nlohmann::json{{"last_update", gate->last_update},
-                                  {"teacher_version", gate->teacher_version},
-                                  {"accepted", gate->accepted},
-                                  {"rejected", gate->rejected},
-                                  {"teacher_weights_update",
-                                   teacher ? teacher->weights_update() : 0}}
-                       .dump();
+    meta["gate"] = GateMetadataJson({*gate, teacher ? teacher->weights_update() : 0});
   }
   return st.checkpointer.Write(update, tensors, meta);
 }

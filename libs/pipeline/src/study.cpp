@@ -236,8 +236,8 @@ Result<WindowValues> Study::Evaluate(const std::string& weights, const std::stri
   if (fs::exists(cache)) {
     ASSIGN_OR_RETURN(const std::string text, ReadFileToString(cache));
     const Json j = Json::parse(text, nullptr, false);
-    if (!j.is_object() || !j.contains("per_window")) {
-      return DataLossError(cache + ": not an evaluation JSON (per_window missing); delete it to "
+    if (!j.is_object() || !j.contains("per_window") || !j["per_window"].is_array()) {
+      return DataLossError(cache + ": not an evaluation JSON (no per_window array); delete it to "
                            "evaluate again");
     }
     Step("eval " + cache, false);

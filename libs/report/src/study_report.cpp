@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "colon3r/core/file_util.hpp"
+#include "colon3r/core/json_fields.hpp"
 #include "report_render.hpp"
 
 namespace colon3r::report {
@@ -252,16 +253,17 @@ Result<std::vector<GatePoint>> ReadGateLog(const std::string& path) {
   if (!in) return IoError(path + ": cannot open the gate log");
   std::vector<GatePoint> out;
   for (std::string line; std::getline(in, line);) {
-    const auto j = nlohmann::json::parse(line, nullptr, false);
-    if (!j.is_object() || !j.contains("s_k")) continue;
-    GatePoint p;
-    p.update = j.value("update", 0.0);
-    p.s_k = j["s_k"].is_number() ? j["s_k"].get<double>() : NAN;
-    p.delta_scale = j.contains("delta_scale") && j["delta_scale"].is_number()
-                        ? j["delta_scale"].get<double>()
-                        : NAN;
-    p.action = j.value("action", "");
-    out.push_back(p);
+    // The plot shows what the log holds: a line that is not a gate record is skipped, a field of
+    // another type plots as missing.
+    const auto f = JsonFields::Parse(line, path, StatusCode::kDataLoss);
+    if (!f.ok() || !f->Has("s_k")) continue;
+    const auto number = [&](const char* key) {
+      const Result<double> v = f->Number(key, NAN);
+      return v.ok() ? *v : NAN;
+    };
+    const Result<std::string> action = f->String("action", "");
+    out.push_back({number("update"), number("s_k"), number("delta_scale"),
+                   action.ok() ? *action : ""});
   }
   return out;
 }

@@ -11,9 +11,10 @@
 
 #include "colon3r/adaptation/checkpointer.hpp"
 #include "colon3r/core/cpu_kernels.hpp"
-#include "colon3r/core/file_util.hpp"
 #include "colon3r/core/config.hpp"
+#include "colon3r/core/file_util.hpp"
 #include "colon3r/core/flags.hpp"
+#include "colon3r/core/json_fields.hpp"
 #include "colon3r/core/logging.hpp"
 #include "colon3r/service/supervisor.hpp"
 #include "colon3r/transport/names.hpp"
@@ -79,6 +80,62 @@ Result<ControlReader> ControlReader::Create(ServiceContext& c) {
   return ControlReader(std::move(reader), c.log);
 }
 
+transport::ControlMsg ToUpdateRequest(const std::string& run_id, const ControlState& s) {
+  transport::ControlMsg m;
+  m.run_id = run_id;
+  m.command = "update";
+  m.update = s.update;
+  m.attrs_json = nlohmann::json{{"attempt", s.attempt},
+                                {"teacher_version", s.teacher_version},
+                                {"incarnation", s.incarnation},
+                                {"prefetch", s.prefetch}}
+                     .dump();
+  return m;
+}
+
+Result<ControlState> FromUpdateRequest(const transport::ControlMsg& m) {
+  const std::string topic = "topic " + std::string(transport::kControlTopic);
+  if (m.command != "update") {
+    return InvalidArgumentError(topic + " field command: \"" + m.command + "\", expected update");
+  }
+  ASSIGN_OR_RETURN(const JsonFields a, JsonFields::Parse(m.attrs_json, topic + " field attrs_json",
+                                                         StatusCode::kInvalidArgument));
+  ControlState s;
+  s.update = m.update;
+  ASSIGN_OR_RETURN(s.attempt, a.Int("attempt", 0));
+  ASSIGN_OR_RETURN(s.teacher_version, a.Int("teacher_version", 0));
+  ASSIGN_OR_RETURN(s.incarnation, a.Int("incarnation", 0));
+  ASSIGN_OR_RETURN(s.prefetch, a.Int("prefetch", 0));
+  return s;
+}
+
+transport::ControlMsg ToRunManifestMsg(const std::string& run_id, const RunManifest& r) {
+  transport::ControlMsg m;
+  m.run_id = run_id;
+  m.command = "manifest";
+  m.attrs_json = nlohmann::json{{"source_windows", r.source_windows},
+                                {"target_windows", r.target_windows},
+                                {"frames", r.frames},
+                                {"height", r.height},
+                                {"width", r.width}}
+                     .dump();
+  return m;
+}
+
+Result<RunManifest> FromRunManifestMsg(const transport::ControlMsg& m) {
+  ASSIGN_OR_RETURN(const JsonFields a,
+                   JsonFields::Parse(m.attrs_json, "topic " + std::string(kRunManifestTopic) +
+                                                       " field attrs_json",
+                                     StatusCode::kInvalidArgument));
+  RunManifest r;
+  ASSIGN_OR_RETURN(r.source_windows, a.Int("source_windows"));
+  ASSIGN_OR_RETURN(r.target_windows, a.Int("target_windows"));
+  ASSIGN_OR_RETURN(r.frames, a.Int("frames"));
+  ASSIGN_OR_RETURN(r.height, a.Int("height"));
+  ASSIGN_OR_RETURN(r.width, a.Int("width"));
+  return r;
+}
+
 Result<bool> ControlReader::Poll() {
   ASSIGN_OR_RETURN(auto samples, reader_.Take());
   bool changed = false;
@@ -93,20 +150,13 @@ Result<bool> ControlReader::Poll() {
                  transport::kControlTopic, m.command);
       continue;
     }
-    const auto a = nlohmann::json::parse(m.attrs_json, nullptr, false);
-    if (a.is_discarded() || !a.is_object()) {
-      log_->warn("topic {} field attrs_json: not a JSON object, sample ignored",
-                 transport::kControlTopic);
+    Result<ControlState> s = FromUpdateRequest(m);
+    if (!s.ok()) {
+      log_->warn("{}; sample ignored", s.status().message());
       continue;
     }
-    ControlState s;
-    s.update = m.update;
-    s.attempt = a.value("attempt", int64_t{0});
-    s.teacher_version = a.value("teacher_version", int64_t{0});
-    s.incarnation = a.value("incarnation", int64_t{0});
-    s.prefetch = a.value("prefetch", int64_t{0});
     changed = true;
-    state_ = s;
+    state_ = *s;
   }
   return changed;
 }

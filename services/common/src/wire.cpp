@@ -3,6 +3,7 @@
 #include <c10/core/GradMode.h>
 #include <c10/util/Exception.h>
 
+#include <cmath>
 #include <cstring>
 #include <nlohmann/json.hpp>
 
@@ -158,25 +159,23 @@ transport::ReliabilityMsg ToReliabilityMsg(const std::string& run_id,
 Result<adaptation::ReliabilityMap> FromReliabilityMsg(const std::string& topic,
                                                       const transport::ReliabilityMsg& m,
                                                       int64_t s, int64_t h, int64_t w) {
-  const auto a = nlohmann::json::parse(m.attrs_json, nullptr, false);
-  if (a.is_discarded() || !a.is_object()) return FieldError(topic, "attrs_json", "not a JSON object");
+  ASSIGN_OR_RETURN(const JsonFields a,
+                   JsonFields::Parse(m.attrs_json, "topic " + topic + " field attrs_json",
+                                     StatusCode::kInvalidArgument));
   adaptation::ReliabilityMap map;
   map.update = m.update;
   map.window_index = m.window_index;
   map.teacher_version = m.teacher_version;
   map.usable = m.teacher_valid;
   map.unusable_reason = m.reason;
-  try {
-    map.frames = a.at("frames").get<int64_t>();
-    map.height = a.at("height").get<int64_t>();
-    map.width = a.at("width").get<int64_t>();
-    map.weights_update = a.at("weights_update").get<int64_t>();
-    map.teacher_valid = a.at("teacher_valid").get<bool>();
-    map.teacher_invalid_reason = a.at("teacher_invalid_reason").get<std::string>();
-    map.window_median_depth = DoubleFromBits(a.at("window_median_depth_bits").get<uint64_t>());
-  } catch (const nlohmann::json::exception& e) {
-    return FieldError(topic, "attrs_json", e.what());
-  }
+  ASSIGN_OR_RETURN(map.frames, a.Int("frames"));
+  ASSIGN_OR_RETURN(map.height, a.Int("height"));
+  ASSIGN_OR_RETURN(map.width, a.Int("width"));
+  ASSIGN_OR_RETURN(map.weights_update, a.Int("weights_update"));
+  ASSIGN_OR_RETURN(map.teacher_valid, a.Bool("teacher_valid"));
+  ASSIGN_OR_RETURN(map.teacher_invalid_reason, a.String("teacher_invalid_reason"));
+  ASSIGN_OR_RETURN(const uint64_t median_bits, a.Uint("window_median_depth_bits"));
+  map.window_median_depth = DoubleFromBits(median_bits);
   if (map.frames != s || map.height != h || map.width != w) {
     return FieldError(topic, "attrs_json",
                       "window " + std::to_string(map.frames) + "x" + std::to_string(map.height) +
@@ -243,6 +242,46 @@ Result<training::GateDecision> FromGateDecisionMsg(const std::string& topic,
   d.rejected = m.rejected;
   d.sup_ok = m.sup_ok;
   d.scale_ok = m.scale_ok;
+  return d;
+}
+
+nlohmann::json GateDecisionLine(const training::GateDecision& d) {
+  return {{"update", d.update},
+          {"action", training::GateActionName(d.action)},
+          {"action_code", static_cast<int>(d.action)},
+          {"q", d.q},
+          {"s_k", std::isfinite(d.s_k) ? nlohmann::json(d.s_k) : nlohmann::json()},
+          {"delta_scale",
+           std::isfinite(d.delta_scale) ? nlohmann::json(d.delta_scale) : nlohmann::json()},
+          {"s_k_bits", DoubleBits(d.s_k)},
+          {"delta_scale_bits", DoubleBits(d.delta_scale)},
+          {"teacher_version", d.teacher_version},
+          {"accepted", d.accepted},
+          {"rejected", d.rejected},
+          {"sup_ok", d.sup_ok},
+          {"scale_ok", d.scale_ok}};
+}
+
+Result<training::GateDecision> ParseGateDecisionLine(const JsonFields& f) {
+  training::GateDecision d;
+  ASSIGN_OR_RETURN(d.update, f.Int("update"));
+  ASSIGN_OR_RETURN(const int64_t action, f.Int("action_code"));
+  if (action < static_cast<int64_t>(training::GateAction::kHold) ||
+      action > static_cast<int64_t>(training::GateAction::kReject)) {
+    return DataLossError(f.where() + ": field 'action_code' = " + std::to_string(action) +
+                         ": expected a gate action (0..3)");
+  }
+  d.action = static_cast<training::GateAction>(action);
+  ASSIGN_OR_RETURN(d.q, f.Bool("q"));
+  ASSIGN_OR_RETURN(const uint64_t s_k, f.Uint("s_k_bits"));
+  ASSIGN_OR_RETURN(const uint64_t delta_scale, f.Uint("delta_scale_bits"));
+  d.s_k = DoubleFromBits(s_k);
+  d.delta_scale = DoubleFromBits(delta_scale);
+  ASSIGN_OR_RETURN(d.teacher_version, f.Int("teacher_version"));
+  ASSIGN_OR_RETURN(d.accepted, f.Int("accepted"));
+  ASSIGN_OR_RETURN(d.rejected, f.Int("rejected"));
+  ASSIGN_OR_RETURN(d.sup_ok, f.Bool("sup_ok"));
+  ASSIGN_OR_RETURN(d.scale_ok, f.Bool("scale_ok"));
   return d;
 }
 

@@ -113,3 +113,62 @@ put("config", "negative-updates", "adaptation { updates: -5 }\n")
 put("config", "nan-learning-rate", "optimizer { peak_lr: nan }\n")
 put("config", "bad-device", 'run { device: "cuda:99999999999" }\n')
 put("config", "binary-garbage", bytes(range(256)))
+
+# state_file: what a restarted trainer or gate must refuse (the fingerprint the target expects is
+# "fuzz:0123456789abcdef"; each of these was read wrongly or threw before issue 14's last part).
+FP = "fuzz:0123456789abcdef"
+
+
+def state(metadata, tensors=None):
+    header = {"__metadata__": metadata}
+    data = b""
+    for name, values in (tensors or {}).items():
+        raw = struct.pack("<%df" % len(values), *values)
+        header[name] = {"dtype": "F32", "shape": [len(values)],
+                        "data_offsets": [len(data), len(data) + len(raw)]}
+        data += raw
+    return safetensors(header, data)
+
+
+GATE = {"last_update": 3, "teacher_version": 2, "accepted": 1, "rejected": 0,
+        "teacher_weights_update": 3}
+put("state_file", "update-with-sign", state({"update": " +3", "fingerprint": FP}))
+put("state_file", "update-20-digits", state({"update": "99999999999999999999", "fingerprint": FP}))
+put("state_file", "update-negative", state({"update": "-1", "fingerprint": FP}))
+put("state_file", "other-fingerprint", state({"update": "3", "fingerprint": "fuzz:other"}))
+put("state_file", "gate-counter-string",  # nlohmann's value() threw type_error through Status
+    state({"update": "3", "fingerprint": FP, "gate": json.dumps(dict(GATE, accepted="1"))}))
+put("state_file", "gate-counter-1e300",  # a float cast to int64: undefined behaviour
+    state({"update": "3", "fingerprint": FP, "gate": json.dumps(dict(GATE, rejected=1e300))}))
+put("state_file", "gate-counter-negative",
+    state({"update": "3", "fingerprint": FP, "gate": json.dumps(dict(GATE, teacher_version=-1))}))
+put("state_file", "gate-not-reachable",  # accepted + rejected must equal the gated updates
+    state({"update": "3", "fingerprint": FP, "gate": json.dumps(dict(GATE, accepted=5))}))
+put("state_file", "gate-not-json", state({"update": "3", "fingerprint": FP, "gate": "{\"last"}))
+put("state_file", "student-tensor-wrong-shape",
+    state({"update": "3", "fingerprint": FP}, {"student.lora.A": [1.0, 2.0]}))
+
+# service_inputs: first byte 0 control, 1 manifest, 2 reliability attributes, 3 log (then the
+# update the state is at).
+put("service_inputs", "control-attempt-string", "\0" + '{"attempt": "1", "teacher_version": 0}')
+put("service_inputs", "control-prefetch-1e300", "\0" + '{"prefetch": 1e300}')
+put("service_inputs", "control-array", "\0" + "[1, 2, 3]")
+put("service_inputs", "manifest-width-string",
+    "\1" + '{"source_windows": 4, "target_windows": 1, "frames": 2, "height": 4, "width": "6"}')
+put("service_inputs", "manifest-missing-frames",
+    "\1" + '{"source_windows": 4, "target_windows": 1, "height": 4, "width": 6}')
+put("service_inputs", "reliability-frames-2^63",
+    "\2" + '{"frames": 9223372036854775808, "height": 4, "width": 6, "weights_update": 0, '
+    '"teacher_valid": false, "teacher_invalid_reason": "", "window_median_depth_bits": 0}')
+put("service_inputs", "reliability-median-bits-negative",
+    "\2" + '{"frames": 2, "height": 4, "width": 6, "weights_update": 0, '
+    '"teacher_valid": false, "teacher_invalid_reason": "", "window_median_depth_bits": -1}')
+DECISION = {"update": 1, "action": "hold", "action_code": 0, "q": False, "s_k": None,
+            "delta_scale": None, "s_k_bits": 0, "delta_scale_bits": 0, "teacher_version": 0,
+            "accepted": 0, "rejected": 0, "sup_ok": True, "scale_ok": True}
+put("service_inputs", "log-action-code-7",  # cast to GateAction unchecked before
+    "\3\5" + json.dumps(dict(DECISION, action_code=7)) + "\n")
+put("service_inputs", "log-q-string", "\3\5" + json.dumps(dict(DECISION, q="yes")) + "\n")
+put("service_inputs", "log-torn-line-then-more",
+    "\3\5" + json.dumps(DECISION) + "\n" + '{"update": 2, "act' + "\n" +
+    json.dumps(dict(DECISION, update=3)) + "\n")

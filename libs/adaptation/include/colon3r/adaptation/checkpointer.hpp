@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "colon3r/core/status.hpp"
+#include "colon3r/training/gate.hpp"
 
 namespace spdlog {
 class logger;
@@ -48,6 +49,17 @@ struct StateFile {
   std::map<std::string, at::Tensor> tensors;
   std::map<std::string, std::string> metadata;  // includes "update" and "fingerprint"
 };
+
+// The gate's counters as a state file keeps them (metadata "gate", JSON), with the update the
+// teacher's tensors date from (trainer) or 0 (gate service).
+struct GateMetadata {
+  training::GateState gate;
+  int64_t teacher_weights_update = 0;
+};
+std::string GateMetadataJson(const GateMetadata& metadata);
+// DataLoss naming `file` and the field for metadata that is missing, not JSON, or of another type
+// (each counter a non-negative integer); TeacherGate::Restore checks that the counters are reachable.
+Result<GateMetadata> ParseGateMetadata(const StateFile& state, const std::string& file);
 
 class StateCheckpointer {
  public:

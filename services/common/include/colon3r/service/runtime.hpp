@@ -84,6 +84,20 @@ struct ControlState {
   int64_t prefetch = 0;         // windows ahead the trainer accepts (0 in lockstep)
 };
 
+// The trainer's request for update `s.update` (colon3r/Control, command "update"; `done` is not
+// part of it) and back. InvalidArgument naming the topic and field for another command or for
+// attributes that are not a JSON object of integers; an attribute left out reads as 0.
+transport::ControlMsg ToUpdateRequest(const std::string& run_id, const ControlState& s);
+Result<ControlState> FromUpdateRequest(const transport::ControlMsg& m);
+
+// What ingest serves (colon3r/RunManifest): the trainer checks it against its own configuration.
+struct RunManifest {
+  int64_t source_windows = 0, target_windows = 0, frames = 0, height = 0, width = 0;
+};
+transport::ControlMsg ToRunManifestMsg(const std::string& run_id, const RunManifest& m);
+// InvalidArgument naming the topic and field for attributes that are missing or not integers.
+Result<RunManifest> FromRunManifestMsg(const transport::ControlMsg& m);
+
 // Reads colon3r/Control; Poll() folds every new sample into state().
 class ControlReader {
  public:

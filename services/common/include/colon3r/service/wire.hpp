@@ -7,6 +7,7 @@
 #include <string>
 
 #include "colon3r/adaptation/records.hpp"
+#include "colon3r/core/json_fields.hpp"
 #include "colon3r/core/status.hpp"
 #include "colon3r/data/window_tensors.hpp"
 #include "colon3r/model/parameter_groups.hpp"
@@ -45,6 +46,13 @@ transport::GateDecisionMsg ToGateDecisionMsg(const std::string& run_id,
 // InvalidArgument naming the field for an action code that is not a GateAction.
 Result<training::GateDecision> FromGateDecisionMsg(const std::string& topic,
                                                    const transport::GateDecisionMsg& msg);
+
+// A decision as one line of the gate's log (logs/<mode>.gate.jsonl; doubles also as their bits, so
+// a restarted gate answers a repeated request bit for bit) and back. The reader names the line
+// (`line.where()`) and the field for a field that is missing or of another type and for an action
+// code that is not a GateAction.
+nlohmann::json GateDecisionLine(const training::GateDecision& d);
+Result<training::GateDecision> ParseGateDecisionLine(const JsonFields& line);
 
 // A double as its bit pattern and back: JSON attributes and logs carry doubles this way so that NaN
 // and every last bit survive.
