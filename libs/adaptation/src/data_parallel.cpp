@@ -93,7 +93,11 @@ Status DataParallel::AllReduceSum(std::vector<at::Tensor>& tensors) {
       }
       if (parts.empty()) continue;
       std::vector<at::Tensor> flat = {at::cat(parts)};
+      const auto start = std::chrono::steady_clock::now();
       impl_->group->allreduce(flat)->wait();
+      timing_.seconds +=
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      ++timing_.collectives;
       int64_t offset = 0;
       for (size_t i : index) {
         const int64_t n = tensors[i].numel();

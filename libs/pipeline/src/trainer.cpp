@@ -313,6 +313,12 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
   result.rejected = gate.rejected();
   result.teacher_version = gate.teacher_version();
   result.seconds = progress.Elapsed();
+  if (dp) {
+    log->info("data_parallel done rank={} ranks={} updates={} seconds={:.3f} all_reduces={} "
+              "all_reduce_seconds={:.3f}",
+              dp->rank(), dp->ranks(), result.updates_done - first, result.seconds,
+              dp->timing().collectives, dp->timing().seconds);
+  }
   if (result.updates_done < run.updates || !lead) return result;
   result.weights_path = run.weights_path;
   RETURN_IF_ERROR(student->SaveMergedWeights(run.weights_path, adaptation::FinalWeightsMetadata(run)));

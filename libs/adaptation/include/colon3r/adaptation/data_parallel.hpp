@@ -52,11 +52,20 @@ class DataParallel {
   // is lost or the collective times out.
   Status AllReduceSum(std::vector<at::Tensor>& tensors);
 
+  // Where this rank's time went so far (tools/bench/dp_scaling.sh): the collectives AllReduceSum
+  // ran and the wall time spent in them, which includes waiting for the slowest rank.
+  struct Timing {
+    int64_t collectives = 0;
+    double seconds = 0;
+  };
+  const Timing& timing() const { return timing_; }
+
  private:
   struct Impl;
   explicit DataParallel(DataParallelOptions options);
   DataParallelOptions options_;
   std::unique_ptr<Impl> impl_;
+  Timing timing_;
 };
 
 }  // namespace colon3r::adaptation
