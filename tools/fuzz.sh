@@ -6,7 +6,10 @@
 # `$B/bin/fuzz_<target> FILE`, fix the parser, and commit the file under
 # tests/fuzz/regressions/<target>/ (the ordinary build replays it in ctest).
 #
-#   tools/fuzz.sh [SECONDS_PER_TARGET (default 60)] [TARGET...]   (default: every target)
+#   tools/fuzz.sh [SECONDS_PER_TARGET (default 60)] [TARGET... | parsers | stack]
+#       (default: every target) parsers = the targets of outside files and messages, built with
+#       core, data and transport only; stack = state_file and service_inputs, which link the model
+#       stack (adaptation, the services' runtime) and so need its clang build (~15 min on 2 cores)
 #
 # Builds with clang-14 in ${COLON3R_FUZZ_BUILD_DIR:-build-fuzz} (the same tree the sanitizer run
 # of tools/sanitize.sh uses). Exit status 1 when any target found a crash, leak or timeout.
@@ -16,13 +19,24 @@ B=${COLON3R_FUZZ_BUILD_DIR:-build-fuzz}
 SECONDS_PER_TARGET=${1:-60}
 shift || true
 TARGETS=("$@")
-[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(safetensors image avi c3vd simcol3d config state_file dds_messages service_inputs)
+PARSERS=(safetensors image avi c3vd simcol3d config dds_messages)
+STACK=(state_file service_inputs)
+case "${TARGETS[*]:-}" in
+  "") TARGETS=("${PARSERS[@]}" "${STACK[@]}") ;;
+  parsers) TARGETS=("${PARSERS[@]}") ;;
+  stack) TARGETS=("${STACK[@]}") ;;
+esac
+replays=()  # the replay binaries that write the requested targets' seeds (tests/fuzz/CMakeLists.txt)
+for t in "${TARGETS[@]}"; do
+  if printf '%s\n' "${STACK[@]}" | grep -qx "$t"; then r=fuzz_replay_stack; else r=fuzz_replay; fi
+  printf '%s\n' "${replays[@]:-}" | grep -qx "$r" || replays+=("$r")
+done
 
 bash tools/sanitize.sh --configure-only
-ninja -C "$B" fuzz_replay $(printf 'fuzz_%s ' "${TARGETS[@]}")
+ninja -C "$B" "${replays[@]}" $(printf 'fuzz_%s ' "${TARGETS[@]}")
 rm -rf "$B/fuzz-seeds" "$B/fuzz-artifacts"
 mkdir -p "$B/fuzz-artifacts" "$B/fuzz-logs"
-"$B/tests/fuzz_replay" --write-seeds "$B/fuzz-seeds"
+for r in "${replays[@]}"; do "$B/tests/$r" --write-seeds "$B/fuzz-seeds"; done
 echo "| target | seconds | executions | exec/s | coverage (cov) | features (ft) | corpus | findings |"
 echo "|---|---|---|---|---|---|---|---|"
 found=0
