@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "colon3r/adaptation/checkpointer.hpp"
+#include "colon3r/adaptation/data_parallel.hpp"
 #include "colon3r/adaptation/run.hpp"
 #include "colon3r/adaptation/sampler.hpp"
 #include "colon3r/adaptation/student_step.hpp"
@@ -68,6 +69,10 @@ class Trainer {
   std::optional<Heartbeat> heartbeat_;
   std::map<int64_t, UpdateInputs> inputs_;  // by update (pipelined: up to prefetch ahead)
   adaptation::TeacherState teacher_;
+  // pipeline.data_parallel with ranks > 1: this service is rank 0 (it talks to the other
+  // services, writes the log, state and weights); ranks 1.. are `colon3r adapt --rank R` processes
+  // that only add their source microbatches' gradients (colon3r launch starts them).
+  std::unique_ptr<adaptation::DataParallel> dp_;
   int64_t incarnation_ = 0, attempt_ = 0, current_ = 0;
 };
 
@@ -355,6 +360,18 @@ Status Trainer::Run() {
                      .count();
   ASSIGN_OR_RETURN(std::unique_ptr<adaptation::StudentTrainer> student,
                    adaptation::StudentTrainer::Create(r));
+  const auto& dp_config = c_.config.pipeline().data_parallel();
+  if (dp_config.ranks() > 1) {
+    adaptation::DataParallelOptions dpo;
+    dpo.store = dp_config.store();
+    dpo.rank = 0;
+    dpo.ranks = dp_config.ranks();
+    dpo.timeout_s = dp_config.timeout_s();
+    c_.log->info("data_parallel rank=0 ranks={} store={} (waiting for every rank)", dpo.ranks,
+                 dpo.store);
+    ASSIGN_OR_RETURN(dp_, adaptation::DataParallel::Connect(dpo));
+    student->SetDataParallel(dp_.get());
+  }
   teacher_ = adaptation::TeacherState(adaptation::CloneTensors(student->trainable()),
                                       r.gate.ema_momentum);
   training::GateState gate;
@@ -435,6 +452,10 @@ Status Trainer::Run() {
   RETURN_IF_ERROR(student->SaveMergedWeights(r.weights_path, adaptation::FinalWeightsMetadata(r)));
   c_.log->info("adapt done mode={} weights={} updates={} teacher_version={} seconds={:.1f}",
                r.name, r.weights_path, r.updates, teacher_.version(), progress.Elapsed());
+  if (dp_) {
+    c_.log->info("data_parallel done rank=0 ranks={} all_reduces={} all_reduce_seconds={:.3f}",
+                 dp_->ranks(), dp_->timing().collectives, dp_->timing().seconds);
+  }
   transport::ControlMsg done;
   done.run_id = c_.run_id;
   done.command = "done";

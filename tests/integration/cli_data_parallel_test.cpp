@@ -2,7 +2,8 @@
 // `colon3r adapt --rank R` processes reproduce the single-process run of the same configuration
 // and global batch to float32 tolerance; a rank killed mid-run makes the other fail within the
 // collective timeout, naming itself, and the two started again resume from the last state file to
-// the uninterrupted two-rank result, byte for byte.
+// the uninterrupted two-rank result, byte for byte; `colon3r launch` runs the student service as
+// rank 0 of such a run.
 #include <arpa/inet.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -15,6 +16,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <sstream>
 #include <string>
 #include <thread>
 
@@ -219,6 +221,52 @@ TEST_F(DataParallelTest, ARankKilledMidRunFailsThePeerCleanlyAndBothResumeExactl
   EXPECT_THAT(ReadFile(run_dir_ + ".resume.rank0.log"), HasSubstr("(resumed from "));
   EXPECT_TRUE(ReadFile(run_dir_ + "/checkpoints/colon3r.safetensors") == reference)
       << "the resumed two-rank run differs from the uninterrupted one";
+}
+
+// The distributed run with a data-parallel student: `colon3r launch` starts the student service as
+// rank 0 (it talks to ingest, teacher, reliability and gate) and `colon3r adapt --rank 1` beside
+// it as a supervised child. With one source microbatch per rank the result is the single
+// process's: the checkpoint byte for byte, and the update log too but for the gradient record,
+// whose target norms are measured on the all-reduced target gradient (rank 0's plus rank 1's
+// zeros, a flattened sum) and so agree to the rounding of the whole gradient (1e-6 of the
+// group's source norm; measured about 1e-9), not bit for bit.
+TEST_F(DataParallelTest, TheStudentServiceAsRankZeroOfTwoEqualsTheSingleProcessRun) {
+  Prepare2("dp_launch");
+  const CommandResult r = RunCommand(LaunchCommand(), true);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::string single = root_ + "/single";
+  EXPECT_TRUE(ReadFile(run_dir_ + "/checkpoints/colon3r.safetensors") ==
+              ReadFile(single + "/checkpoints/colon3r.safetensors"))
+      << "the two-rank student service differs from colon3r adapt";
+  std::istringstream got(ReadFile(run_dir_ + "/logs/colon3r.jsonl"));
+  std::istringstream want(ReadFile(single + "/logs/colon3r.jsonl"));
+  int lines = 0;
+  for (std::string a, b; std::getline(want, b); ++lines) {
+    ASSERT_TRUE(std::getline(got, a)) << "update " << lines + 1 << " missing";
+    nlohmann::json ja = nlohmann::json::parse(a), jb = nlohmann::json::parse(b);
+    for (const char* part : {"source", "target"}) {
+      for (const auto& [group, norm] : jb["grad"][part].items()) {
+        const double scale = std::abs(jb["grad"]["source"][group].get<double>()) +
+                             std::abs(norm.get<double>());
+        EXPECT_NEAR(ja["grad"][part][group].get<double>(), norm.get<double>(), 1e-6 * scale)
+            << "update " << lines + 1 << " grad." << part << "." << group;
+      }
+    }
+    ja.erase("grad");
+    jb.erase("grad");
+    EXPECT_EQ(ja.dump(), jb.dump()) << "update " << lines + 1;
+  }
+  EXPECT_EQ(lines, kUpdates);
+  const nlohmann::json services = Services();
+  ASSERT_TRUE(services.is_object());
+  EXPECT_EQ(services["services"].size(), 6u) << services.dump();
+  bool rank1 = false;
+  for (const auto& s : services["services"]) {
+    EXPECT_EQ(s["state"], "done") << s.dump();
+    EXPECT_EQ(s["restarts"], 0) << s.dump();
+    rank1 = rank1 || s["name"] == "student-rank1";
+  }
+  EXPECT_TRUE(rank1) << services.dump();
 }
 
 }  // namespace

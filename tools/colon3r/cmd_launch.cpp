@@ -114,6 +114,26 @@ Status RunLaunch(const Flags& flags) {
     children.push_back({name, ServiceDir() + "/colon3r-" + name, args,
                         (log_dir / (name + ".log")).string(), {{kIdentityEnv, name}}});
   }
+  // A data-parallel student (pipeline.data_parallel.ranks > 1): the student service is rank 0;
+  // ranks 1.. are `colon3r adapt --rank R` on this machine, which only compute and all-reduce
+  // their source microbatches (no DDS; supervised like the services, "ready" while they run).
+  // Ranks on other machines: start `colon3r adapt --config F --rank R` there instead and set
+  // pipeline.student.enabled on this one as usual.
+  const int ranks = config.pipeline().data_parallel().ranks();
+  const bool student_here = service::ServiceConfigOf(config.pipeline(), "student").enabled();
+  std::set<std::string> peers;
+  for (int rank = 1; student_here && rank < ranks; ++rank) {
+    const std::string name = "student-rank" + std::to_string(rank);
+    std::vector<std::string> rank_args = {"adapt", "--config", flags.Get("config"), "--mode",
+                                          config.adaptation().mode(), "--rank",
+                                          std::to_string(rank)};
+    if (flags.Has("init")) rank_args.insert(rank_args.end(), {"--init", flags.Get("init")});
+    std::error_code self_ec;
+    const fs::path self = fs::read_symlink("/proc/self/exe", self_ec);  // this colon3r
+    children.push_back({name, self_ec ? ServiceDir() + "/colon3r" : self.string(), rank_args,
+                        (log_dir / (name + ".log")).string(), {}});
+    peers.insert(name);
+  }
 
   // Readiness: the heartbeat of each child's own process.
   DefaultObserverIdentity();
@@ -123,6 +143,7 @@ Status RunLaunch(const Flags& flags) {
                                    transport::QosClass::kStatus, run_id));
   std::map<std::string, std::pair<int64_t, std::string>> seen;  // name -> (pid, state)
   auto ready = [&](const std::string& name, int64_t pid) {
+    if (peers.count(name)) return true;  // a data-parallel rank has no DDS heartbeat
     auto samples = beats.Take();
     if (samples.ok()) {
       for (const auto& b : *samples) seen[b.service] = {b.pid, b.state};
