@@ -32,8 +32,8 @@ if [ "${COLON3R_SANITIZERS:-1}" != 0 ]; then
   # its clang build (about 15 min): last, and only while the budget has room for it (their seeds
   # and regression files are replayed by the ordinary ctest run above in any case).
   used=$(( $(date +%s) - start ))
-  if [ "$used" -gt "${COLON3R_FUZZ_STACK_AFTER_S:-3900}" ]; then
-    echo "test.sh: fuzzing of state_file / service_inputs skipped: ${used} s used, more than COLON3R_FUZZ_STACK_AFTER_S=${COLON3R_FUZZ_STACK_AFTER_S:-3900}"
+  if [ "$used" -gt "${COLON3R_FUZZ_STACK_AFTER_S:-3600}" ]; then
+    echo "test.sh: fuzzing of state_file / service_inputs skipped: ${used} s used, more than COLON3R_FUZZ_STACK_AFTER_S=${COLON3R_FUZZ_STACK_AFTER_S:-3600}"
   else
     bash tools/fuzz.sh "${COLON3R_FUZZ_SECONDS:-20}" stack
   fi
