@@ -41,6 +41,8 @@ class Trainer {
 
  private:
   Status CreateEndpoints();
+  // pipeline.data_parallel.ranks > 1: waits for the other ranks and shares the student's steps.
+  Status ConnectDataParallel(adaptation::StudentTrainer& student);
   Result<RunManifest> AwaitManifest();
   Status AwaitServices();
   Status Request(int64_t k);
@@ -350,6 +352,21 @@ Status Trainer::PublishTeacher(int64_t as_of) {
   return snapshots_->Publish(s);
 }
 
+Status Trainer::ConnectDataParallel(adaptation::StudentTrainer& student) {
+  const auto& dp_config = c_.config.pipeline().data_parallel();
+  if (dp_config.ranks() <= 1) return OkStatus();
+  adaptation::DataParallelOptions dpo;
+  dpo.store = dp_config.store();
+  dpo.rank = 0;
+  dpo.ranks = dp_config.ranks();
+  dpo.timeout_s = dp_config.timeout_s();
+  c_.log->info("data_parallel rank=0 ranks={} store={} (waiting for every rank)", dpo.ranks,
+               dpo.store);
+  ASSIGN_OR_RETURN(dp_, adaptation::DataParallel::Connect(dpo));
+  student.SetDataParallel(dp_.get());
+  return OkStatus();
+}
+
 Status Trainer::Run() {
   ASSIGN_OR_RETURN(adaptation::AdaptationRun run,
                    adaptation::AdaptationRun::FromConfig(c_.config, c_.run_options));
@@ -360,18 +377,7 @@ Status Trainer::Run() {
                      .count();
   ASSIGN_OR_RETURN(std::unique_ptr<adaptation::StudentTrainer> student,
                    adaptation::StudentTrainer::Create(r));
-  const auto& dp_config = c_.config.pipeline().data_parallel();
-  if (dp_config.ranks() > 1) {
-    adaptation::DataParallelOptions dpo;
-    dpo.store = dp_config.store();
-    dpo.rank = 0;
-    dpo.ranks = dp_config.ranks();
-    dpo.timeout_s = dp_config.timeout_s();
-    c_.log->info("data_parallel rank=0 ranks={} store={} (waiting for every rank)", dpo.ranks,
-                 dpo.store);
-    ASSIGN_OR_RETURN(dp_, adaptation::DataParallel::Connect(dpo));
-    student->SetDataParallel(dp_.get());
-  }
+  RETURN_IF_ERROR(ConnectDataParallel(*student));
   teacher_ = adaptation::TeacherState(adaptation::CloneTensors(student->trainable()),
                                       r.gate.ema_momentum);
   training::GateState gate;
