@@ -83,6 +83,28 @@ Result<transport::Participant> Join(const config::Colon3rConfig& config, const s
   return transport::Participant::Create(po);
 }
 
+// A data-parallel student (pipeline.data_parallel.ranks > 1): the student service is rank 0;
+// ranks 1.. are `colon3r adapt --rank R` on this machine, which only compute and all-reduce
+// their source microbatches (no DDS; supervised like the services, "ready" while they run).
+// Ranks on other machines: start `colon3r adapt --config F --rank R` there instead and set
+// pipeline.student.enabled on this one as usual.
+std::vector<service::ChildSpec> DataParallelRanks(const config::Colon3rConfig& config,
+                                                  const Flags& flags, const fs::path& log_dir) {
+  std::vector<service::ChildSpec> out;
+  if (!service::ServiceConfigOf(config.pipeline(), "student").enabled()) return out;
+  std::error_code ec;
+  const fs::path self = fs::read_symlink("/proc/self/exe", ec);  // this colon3r
+  for (int rank = 1; rank < config.pipeline().data_parallel().ranks(); ++rank) {
+    const std::string name = "student-rank" + std::to_string(rank);
+    std::vector<std::string> args = {"adapt", "--config", flags.Get("config"), "--mode",
+                                     config.adaptation().mode(), "--rank", std::to_string(rank)};
+    if (flags.Has("init")) args.insert(args.end(), {"--init", flags.Get("init")});
+    out.push_back({name, ec ? ServiceDir() + "/colon3r" : self.string(), args,
+                   (log_dir / (name + ".log")).string(), {}});
+  }
+  return out;
+}
+
 Status RunLaunch(const Flags& flags) {
   ASSIGN_OR_RETURN(const config::Colon3rConfig config, LoadWithOverrides(flags));
   RETURN_IF_ERROR(InitLogging(config.logging().level()));
@@ -114,25 +136,11 @@ Status RunLaunch(const Flags& flags) {
     children.push_back({name, ServiceDir() + "/colon3r-" + name, args,
                         (log_dir / (name + ".log")).string(), {{kIdentityEnv, name}}});
   }
-  // A data-parallel student (pipeline.data_parallel.ranks > 1): the student service is rank 0;
-  // ranks 1.. are `colon3r adapt --rank R` on this machine, which only compute and all-reduce
-  // their source microbatches (no DDS; supervised like the services, "ready" while they run).
-  // Ranks on other machines: start `colon3r adapt --config F --rank R` there instead and set
-  // pipeline.student.enabled on this one as usual.
-  const int ranks = config.pipeline().data_parallel().ranks();
-  const bool student_here = service::ServiceConfigOf(config.pipeline(), "student").enabled();
+  const std::vector<service::ChildSpec> ranks = DataParallelRanks(config, flags, log_dir);
   std::set<std::string> peers;
-  for (int rank = 1; student_here && rank < ranks; ++rank) {
-    const std::string name = "student-rank" + std::to_string(rank);
-    std::vector<std::string> rank_args = {"adapt", "--config", flags.Get("config"), "--mode",
-                                          config.adaptation().mode(), "--rank",
-                                          std::to_string(rank)};
-    if (flags.Has("init")) rank_args.insert(rank_args.end(), {"--init", flags.Get("init")});
-    std::error_code self_ec;
-    const fs::path self = fs::read_symlink("/proc/self/exe", self_ec);  // this colon3r
-    children.push_back({name, self_ec ? ServiceDir() + "/colon3r" : self.string(), rank_args,
-                        (log_dir / (name + ".log")).string(), {}});
-    peers.insert(name);
+  for (const service::ChildSpec& rank : ranks) {
+    peers.insert(rank.name);
+    children.push_back(rank);
   }
 
   // Readiness: the heartbeat of each child's own process.
