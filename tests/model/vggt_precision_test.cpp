@@ -3,7 +3,10 @@
 // twice the error of the official inference (bf16 autocast, heads float32) on the same weights
 // and input, and below an absolute 5 % mean relative depth error; the float32 forward of the
 // same weights is the reference of both. A replayed graph runs the kernels of the eager forward
-// on the same memory: equal to eager up to 1e-5 of the output's scale.
+// on the same memory: equal to eager up to 1e-5 of the output's scale. The fused q/k norm + RoPE
+// kernel equals the operator path within 1e-5 relative in float32 (same arithmetic, another
+// summation order) and, in bf16 and fp16, is no further from the float32 path than the operator
+// path is (mean error, times 1.25 for the rounding of the SDPA / proj after it).
 #include <ATen/ATen.h>
 #include <ATen/CPUGeneratorImpl.h>
 #include <c10/core/GradMode.h>
@@ -13,6 +16,7 @@
 #include <string>
 #include <tuple>
 
+#include "colon3r/model/layers.hpp"
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/model/vggt_config.hpp"
 #include "colon3r/model/vggt_graph.hpp"
@@ -149,6 +153,93 @@ TEST_P(CudaPrecision, GraphReplayEqualsEagerAndFollowsNewInputs) {
   const auto wrong = (*graph)->Run(Images(frames_ + 1, frames_ + 1));
   EXPECT_EQ(wrong.status().code(), StatusCode::kInvalidArgument);
 }
+
+// One attention layer with QK-norm and RoPE: batch, tokens, heads, head_dim, and whether the
+// RoPE positions are one table broadcast over the batch (the aggregator's case) or one per
+// batch element.
+class FusedQkNormRopeTest
+    : public ::testing::TestWithParam<std::tuple<int64_t, int64_t, int64_t, int64_t, bool>> {
+ protected:
+  void SetUp() override {
+    if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+    ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAll).ok());
+  }
+  void TearDown() override { SetFusedQkNormRope(true); }
+};
+
+TEST_P(FusedQkNormRopeTest, EqualsTheOperatorPath) {
+  const auto [batch, tokens, heads, head_dim, broadcast] = GetParam();
+  const int64_t dim = heads * head_dim;
+  const at::Device cuda(at::kCUDA);
+  at::Generator generator = at::detail::createCPUGenerator(tokens * 31 + head_dim);
+  Attention reference(dim, heads, /*qk_norm=*/true, at::TensorOptions(at::kFloat));
+  ResetAllParameters(reference, 5);
+  {
+    // Norm affine terms away from (1, 0), so that a swapped or ignored parameter shows.
+    c10::NoGradGuard no_grad;
+    for (auto& p : reference.named_parameters()) {
+      if (p.key().find("norm") != std::string::npos) {
+        p.value().copy_(at::randn(p.value().sizes(), generator, at::kFloat) * 0.5 + 1.0);
+      }
+    }
+  }
+  reference.to(cuda);
+  const int64_t side = 12;
+  const at::Tensor positions =
+      at::randint(0, side + 1, {broadcast ? 1 : batch, tokens, 2}, generator, at::kLong).to(cuda);
+  const at::Tensor x = at::randn({batch, tokens, dim}, generator, at::kFloat).to(cuda);
+  c10::NoGradGuard no_grad;
+
+  auto run = [&](at::ScalarType type, bool fused) {
+    Attention layer(dim, heads, true, at::TensorOptions(at::kFloat));
+    auto from = reference.named_parameters();
+    for (auto& p : layer.named_parameters()) p.value().copy_(from[p.key()].cpu());
+    layer.to(cuda, type);
+    const Rope2D rope(positions, head_dim, type, 100.0, side + 1);
+    SetFusedQkNormRope(fused);
+    return layer.Forward(x.to(type), &rope).to(at::kFloat);
+  };
+  const at::Tensor exact = run(at::kFloat, false);
+  const at::Tensor fused32 = run(at::kFloat, true);
+  EXPECT_LE(MaxRelativeError(fused32, exact), 1e-5);
+  // Mean absolute error over the mean magnitude: the max of a bf16 error is one element's luck.
+  auto error = [&](const at::Tensor& a) {
+    return ((a - exact).abs().mean() / exact.abs().mean()).item<double>();
+  };
+  for (const at::ScalarType type : {at::kBFloat16, at::kHalf}) {
+    SCOPED_TRACE(c10::toString(type));
+    const double operators = error(run(type, false));
+    const double fused = error(run(type, true));
+    EXPECT_LE(fused, 1.25 * operators + 1e-3) << "operator path " << operators;
+  }
+}
+
+// With autograd on (the student's step) the operator path runs: the gradient reaches the norms.
+TEST_P(FusedQkNormRopeTest, LeavesTrainingToTheOperatorPath) {
+  const auto [batch, tokens, heads, head_dim, broadcast] = GetParam();
+  const int64_t dim = heads * head_dim;
+  const at::Device cuda(at::kCUDA);
+  Attention layer(dim, heads, true, at::TensorOptions(at::kFloat));
+  ResetAllParameters(layer, 5);
+  layer.to(cuda);
+  const at::Tensor positions = at::zeros({broadcast ? 1 : batch, tokens, 2}, at::kLong).to(cuda);
+  const Rope2D rope(positions, head_dim, at::kFloat, 100.0, 1);
+  SetFusedQkNormRope(true);
+  const at::Tensor x = at::randn({batch, tokens, dim}).to(cuda);
+  layer.Forward(x, &rope).square().sum().backward();
+  for (const auto& p : layer.named_parameters()) {
+    if (p.key().find("q_norm") == std::string::npos) continue;
+    ASSERT_TRUE(p.value().grad().defined()) << p.key();
+    EXPECT_GT(p.value().grad().abs().sum().item<double>(), 0.0) << p.key();
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Shapes, FusedQkNormRopeTest,
+                         ::testing::Values(std::make_tuple(2, 37, 4, 64, true),
+                                           std::make_tuple(3, 21, 2, 64, false),
+                                           std::make_tuple(1, 700, 16, 64, true),
+                                           std::make_tuple(2, 50, 3, 32, false),
+                                           std::make_tuple(1, 9, 1, 100, true)));
 
 INSTANTIATE_TEST_SUITE_P(Shapes, CudaPrecision,
                          ::testing::Values(std::make_tuple(1, 224, 224),

@@ -22,6 +22,7 @@
 
 #include "colon3r/core/file_util.hpp"
 #include "colon3r/core/logging.hpp"
+#include "colon3r/model/layers.hpp"
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/model/vggt_config.hpp"
 #include "colon3r/model/vggt_graph.hpp"
@@ -69,6 +70,19 @@ Result<std::vector<AttentionBackend>> ParseBackends(const std::string& text) {
     out.push_back(b);
   }
   if (out.empty()) return InvalidArgumentError("--attention: empty");
+  return out;
+}
+
+// --fused: "on", "off" or both, in the given order.
+Result<std::vector<bool>> ParseOnOff(const std::string& text) {
+  std::vector<bool> out;
+  for (const std::string& item : SplitCommas(text)) {
+    if (item != "on" && item != "off") {
+      return InvalidArgumentError("--fused '" + text + "': expected on, off or on,off");
+    }
+    out.push_back(item == "on");
+  }
+  if (out.empty()) return InvalidArgumentError("--fused: empty");
   return out;
 }
 
@@ -129,6 +143,8 @@ struct Plan {
   // Fused attention on CUDA (by default flash for bf16 where it applies, else memory-efficient;
   // never the silent math fallback); the reference kernel on the CPU.
   std::vector<AttentionBackend> backends;
+  // The fused q/k norm + RoPE kernel on / off (model::SetFusedQkNormRope), for the A/B.
+  std::vector<bool> fused;
   long long size = 0, iters = 0, warmup = 0;
   bool cuda = false, graphs = false, heads = true;
 };
@@ -169,6 +185,7 @@ Result<Plan> PlanOf(const Flags& flags) {
     return InvalidArgumentError("--device cpu: only --precision f32, without --graph");
   }
   ASSIGN_OR_RETURN(plan.backends, ParseBackends(plan.cuda ? flags.Get("attention") : "math"));
+  ASSIGN_OR_RETURN(plan.fused, ParseOnOff(flags.Get("fused")));
   return plan;
 }
 
@@ -179,23 +196,27 @@ class ResultTable {
 
   void Add(int64_t frames, InferencePrecision precision, AttentionBackend backend, bool graph,
            const Timing& t, const Errors& e) {
+    const bool fused = model::FusedQkNormRopeEnabled();
     char line[512];
     std::snprintf(line, sizeof(line),
-                  "| %lld | %s | %s | %s | %.1f | %.1f | %.1f | %.2f | %.2f | %.2e | %.2e | %.2e "
-                  "| %.2e |\n",
+                  "| %lld | %s | %s | %s | %s | %.1f | %.1f | %.1f | %.2f | %.2f | %.2e | %.2e | "
+                  "%.2e | %.2e |\n",
                   static_cast<long long>(frames), model::InferencePrecisionName(precision),
-                  AttentionBackendName(backend), graph ? "yes" : "no", t.median, t.p90,
+                  AttentionBackendName(backend), fused ? "on" : "off", graph ? "yes" : "no",
+                  t.median, t.p90,
                   t.median / frames, t.alloc_gib, t.reserved_gib, e.depth, e.depth_conf,
                   e.points, e.pose);
     markdown_ += line;
     GetLogger("bench")->info(
-        "frames={} precision={} attention={} graph={} median_ms={:.1f} p90_ms={:.1f} "
+        "frames={} precision={} attention={} fused={} graph={} median_ms={:.1f} p90_ms={:.1f} "
         "peak_alloc_gib={:.2f} depth_rel_err={:.2e} points_rel_err={:.2e}",
-        frames, model::InferencePrecisionName(precision), AttentionBackendName(backend), graph,
+        frames, model::InferencePrecisionName(precision), AttentionBackendName(backend), fused,
+        graph,
         t.median, t.p90, t.alloc_gib, e.depth, e.points);
     rows_.push_back({{"frames", frames}, {"size", plan_.size},
                      {"precision", model::InferencePrecisionName(precision)}, {"graph", graph},
-                     {"attention", AttentionBackendName(backend)}, {"median_ms", t.median},
+                     {"attention", AttentionBackendName(backend)}, {"fused_qk_norm_rope", fused},
+                     {"median_ms", t.median},
                      {"p90_ms", t.p90}, {"peak_allocated_gib", t.alloc_gib},
                      {"peak_reserved_gib", t.reserved_gib}, {"iters", plan_.iters},
                      {"depth_rel_err", e.depth}, {"depth_conf_rel_err", e.depth_conf},
@@ -214,9 +235,10 @@ class ResultTable {
   }
 
   std::string Markdown() const {
-    return "| frames | precision | attention | graph | median ms | p90 ms | ms / frame | peak "
-           "alloc GiB | peak reserved GiB | depth rel err | conf rel err | points rel err | pose "
-           "max err |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" +
+    return "| frames | precision | attention | fused q/k norm + RoPE | graph | median ms | p90 ms "
+           "| ms / frame | peak alloc GiB | peak reserved GiB | depth rel err | conf rel err | "
+           "points rel err | pose max err |\n"
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n" +
            markdown_;
   }
   const nlohmann::json& rows() const { return rows_; }
@@ -289,9 +311,12 @@ Status RunBenchPredict(const Flags& flags) {
         continue;
       }
       RETURN_IF_ERROR(SetAttentionBackend(backend));
-      for (const int64_t frames : plan.frames) {
-        RETURN_IF_ERROR(MeasureFrames(plan, vggt, options, precision, backend, inputs[frames],
-                                      references[frames], table));
+      for (const bool fused : plan.fused) {
+        model::SetFusedQkNormRope(fused);
+        for (const int64_t frames : plan.frames) {
+          RETURN_IF_ERROR(MeasureFrames(plan, vggt, options, precision, backend, inputs[frames],
+                                        references[frames], table));
+        }
       }
     }
   }
@@ -317,7 +342,7 @@ Command BenchPredictCommand() {
           "float32 per precision and frame count",
           "colon3r bench-predict --config vggt_1b --frames 1,8,32 --device cuda "
           "[--precision autocast,bf16,bf16-heads] [--attention flash_or_efficient,cudnn] "
-          "[--graph] [--parts all|aggregator] [--size 518] [--iters 10] [--warmup 3] "
+          "[--fused on|off|on,off] [--graph] [--parts all|aggregator] [--size 518] [--iters 10] [--warmup 3] "
           "[--json FILE]",
           {{"config", "model preset: vggt_1b, small or tiny", false, false, "vggt_1b"},
            {"frames", "comma-separated frame counts", false, false, "1,8,32"},
@@ -328,6 +353,10 @@ Command BenchPredictCommand() {
             false, false, "autocast,bf16,bf16-heads"},
            {"attention", "comma-separated SDPA backends (CUDA): flash_or_efficient, cudnn, ...",
             false, false, "flash_or_efficient"},
+           {"fused",
+            "the fused q/k norm + RoPE kernel (CUDA, bf16 / f32 without autocast): on, off or "
+            "on,off (both, for the A/B)",
+            false, false, "on"},
            {"parts", "all (every head but track) or aggregator (no head: the split of the time)",
             false, false, "all"},
            {"graph", "also time each non-autocast precision as a replayed CUDA graph", true, false,

@@ -3,9 +3,11 @@
 # binaries the probes need (tools/gpu/build.sh, no ctest), then runs each step in turn with the
 # time that is left (a step that overruns is killed, the next one still runs), so one call always
 # brings back what it could measure. Logs and tables land under $OUT/<step>.
-#   COLON3R_SESSION_STEPS  steps in order (default: "probe paper split reliability update ceiling"):
-#       probe = tools/gpu/services_probe.sh; paper = the GPU test of configs/paper.pbtxt (three
-#       updates at 518 px, time and peak memory); any other = that part of tools/gpu/bench.sh
+#   COLON3R_SESSION_STEPS  steps in order (default: "gtest probe split update reliability ceiling
+#       paper"): gtest = the CUDA tests of model_test (fused kernel, bf16 paths, graph replay) and
+#       reliability_test (CUDA = CPU); probe = tools/gpu/services_probe.sh; paper = the GPU test
+#       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); any other = that
+#       part of tools/gpu/bench.sh
 #   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin)
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -14,17 +16,22 @@ budget=${COLON3R_SESSION_S:-570}
 OUT=${OUT:-/tmp/colon3r-session}
 mkdir -p "$OUT"
 L=$PWD/.deps/root/usr/lib/x86_64-linux-gnu
-COLON3R_GPU_CTEST=0 COLON3R_GPU_TARGETS="${COLON3R_GPU_TARGETS:-colon3r colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper integration_test}" \
+COLON3R_GPU_CTEST=0 COLON3R_GPU_TARGETS="${COLON3R_GPU_TARGETS:-colon3r colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper integration_test model_test reliability_test}" \
   bash tools/gpu/build.sh > "$OUT/build.log" 2>&1 || { echo "gpu/session: build failed"; tail -40 "$OUT/build.log"; exit 1; }
 tail -1 "$OUT/build.log"
 export LD_LIBRARY_PATH=$L:$L/blas:$L/lapack:$PWD/.deps/protobuf/usr/lib/x86_64-linux-gnu${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
 export PATH=$PWD/.deps/root/usr/bin:$PATH
-for step in ${COLON3R_SESSION_STEPS:-probe paper split reliability update ceiling}; do
+for step in ${COLON3R_SESSION_STEPS:-gtest probe split update reliability ceiling paper}; do
   left=$(( budget - ($(date +%s) - t0) ))
   if [ "$left" -lt 20 ]; then echo "gpu/session: $step not run (no time left)"; continue; fi
   mkdir -p "$OUT/$step"
   s=$(date +%s)
-  if [ "$step" = probe ]; then
+  if [ "$step" = gtest ]; then
+    B=${COLON3R_BUILD_DIR:-build-gpu}/tests
+    { timeout -k 5 "$left" "$B/model_test" --gtest_filter='*Cuda*:*Fused*' --gtest_brief=1 &&
+      timeout -k 5 "$left" "$B/reliability_test" --gtest_filter='*Cuda*' --gtest_brief=1; } \
+      > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
+  elif [ "$step" = probe ]; then
     OUT="$OUT/$step" timeout -k 5 "$left" bash tools/gpu/services_probe.sh > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
   elif [ "$step" = paper ]; then
     timeout -k 5 "$left" "${COLON3R_BUILD_DIR:-build-gpu}/tests/integration_test" \

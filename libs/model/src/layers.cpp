@@ -4,13 +4,108 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include <atomic>
 #include <cmath>
+#include <utility>
 
 #include "colon3r/core/check.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
+#ifdef COLON3R_WITH_CUDA
+#include "qk_norm_rope.hpp"
+#endif
 
 namespace colon3r::model {
 namespace {
+
+std::atomic<bool> fused_qk_norm_rope{true};
+
+// Whether the fused kernel can stand in for q/k norm + RoPE on this qkv output [B,N,3*dim].
+bool FusedQkNormRopeApplies(const at::Tensor& projected, const LayerNorm& q_norm,
+                            const LayerNorm& k_norm, const Rope2D& rope) {
+#ifdef COLON3R_WITH_CUDA
+  if (!fused_qk_norm_rope.load(std::memory_order_relaxed) || !projected.is_cuda() ||
+      at::GradMode::is_enabled() || AutocastActive(at::kCUDA)) {
+    return false;
+  }
+  const at::ScalarType type = projected.scalar_type();
+  if (type != at::kFloat && type != at::kHalf && type != at::kBFloat16) return false;
+  for (const at::Tensor* t : {&q_norm.weight(), &q_norm.bias(), &k_norm.weight(), &k_norm.bias()}) {
+    if (t->defined() && (t->scalar_type() != type || !t->is_cuda())) return false;
+  }
+  return rope.cos_table().scalar_type() == type && rope.cos_table().is_cuda() &&
+         q_norm.eps() == k_norm.eps();
+#else
+  static_cast<void>(projected);
+  static_cast<void>(q_norm);
+  static_cast<void>(k_norm);
+  static_cast<void>(rope);
+  return false;
+#endif
+}
+
+// q, k: [B,heads,N,head_dim] contiguous, normalised and rotated (qk_norm_rope.hpp).
+std::pair<at::Tensor, at::Tensor> FusedQkNormRope(const at::Tensor& projected, int64_t heads,
+                                                  const LayerNorm& q_norm, const LayerNorm& k_norm,
+                                                  const Rope2D& rope) {
+#ifdef COLON3R_WITH_CUDA
+  const at::Tensor qkv = projected.contiguous();
+  const int64_t batch = qkv.size(0);
+  const int64_t tokens = qkv.size(1);
+  const int64_t head_dim = qkv.size(2) / 3 / heads;
+  const at::Tensor positions = rope.positions().contiguous();
+  COLON3R_CHECK(positions.dim() == 3 && positions.size(1) == tokens &&
+                (positions.size(0) == 1 || positions.size(0) == batch) &&
+                positions.scalar_type() == at::kLong && positions.is_cuda())
+      << "RoPE positions " << positions.sizes() << " for qkv " << qkv.sizes();
+  COLON3R_CHECK(head_dim % 4 == 0 && head_dim <= cuda::kQkNormRopeMaxHeadDim &&
+                rope.cos_table().size(1) == head_dim / 2)
+      << "fused q/k norm + RoPE: head_dim " << head_dim << ", RoPE table "
+      << rope.cos_table().sizes();
+  const at::Tensor cos = rope.cos_table().contiguous();
+  const at::Tensor sin = rope.sin_table().contiguous();
+  at::Tensor q = at::empty({batch, heads, tokens, head_dim}, qkv.options());
+  at::Tensor k = at::empty_like(q);
+  cuda::QkNormRopeArgs args;
+  const at::ScalarType type = qkv.scalar_type();
+  args.type = type == at::kFloat  ? cuda::ElementType::kFloat32
+              : type == at::kHalf ? cuda::ElementType::kFloat16
+                                  : cuda::ElementType::kBfloat16;
+  args.qkv = qkv.data_ptr();
+  args.batch = batch;
+  args.tokens = tokens;
+  args.heads = heads;
+  args.head_dim = head_dim;
+  args.stride_batch = tokens * 3 * heads * head_dim;
+  args.stride_token = 3 * heads * head_dim;
+  args.stride_slot = heads * head_dim;
+  args.stride_head = head_dim;
+  auto pointer = [](const at::Tensor& t) -> const void* {
+    return t.defined() ? t.data_ptr() : nullptr;
+  };
+  args.q_weight = pointer(q_norm.weight());
+  args.q_bias = pointer(q_norm.bias());
+  args.k_weight = pointer(k_norm.weight());
+  args.k_bias = pointer(k_norm.bias());
+  args.eps = static_cast<float>(q_norm.eps());
+  args.positions = positions.data_ptr<int64_t>();
+  args.positions_batch_stride = positions.size(0) == 1 ? 0 : tokens * 2;
+  args.cos = cos.data_ptr();
+  args.sin = sin.data_ptr();
+  args.q_out = q.data_ptr();
+  args.k_out = k.data_ptr();
+  const int code = cuda::LaunchQkNormRope(args, CurrentCudaStream());
+  COLON3R_CHECK(code == 0) << "fused q/k norm + RoPE launch: " << cuda::CudaErrorName(code);
+  return {q, k};
+#else
+  static_cast<void>(projected);
+  static_cast<void>(heads);
+  static_cast<void>(q_norm);
+  static_cast<void>(k_norm);
+  static_cast<void>(rope);
+  COLON3R_CHECK(false) << "fused q/k norm + RoPE needs a CUDA build";
+  return {};
+#endif
+}
 
 // PyTorch's kaiming_uniform_(a = sqrt(5)) bound for a weight with `fan_in`: 1/sqrt(fan_in);
 // the bias uses the same bound.
@@ -179,14 +274,14 @@ Rope2D::Rope2D(at::Tensor positions, int64_t head_dim, at::ScalarType dtype, dou
   const at::Tensor steps = at::arange(length, f32);
   at::Tensor angles = at::mul(steps.unsqueeze(1), inv_freq.unsqueeze(0)).to(dtype);
   angles = at::cat({angles, angles}, -1);
-  const at::Tensor cos = angles.cos();
-  const at::Tensor sin = angles.sin();
+  cos_table_ = angles.cos();
+  sin_table_ = angles.sin();
   const at::Tensor y = positions_.select(-1, 0);
   const at::Tensor x = positions_.select(-1, 1);
-  cos_y_ = at::embedding(cos, y).unsqueeze(1);
-  sin_y_ = at::embedding(sin, y).unsqueeze(1);
-  cos_x_ = at::embedding(cos, x).unsqueeze(1);
-  sin_x_ = at::embedding(sin, x).unsqueeze(1);
+  cos_y_ = at::embedding(cos_table_, y).unsqueeze(1);
+  sin_y_ = at::embedding(sin_table_, y).unsqueeze(1);
+  cos_x_ = at::embedding(cos_table_, x).unsqueeze(1);
+  sin_x_ = at::embedding(sin_table_, x).unsqueeze(1);
 }
 
 at::Tensor Rope2D::Apply(const at::Tensor& t) const {
@@ -199,6 +294,12 @@ at::Tensor Rope2D::Apply(const at::Tensor& t) const {
   return at::cat({rotate_1d(halves[0], cos_y_, sin_y_), rotate_1d(halves[1], cos_x_, sin_x_)},
                  -1);
 }
+
+void SetFusedQkNormRope(bool enabled) {
+  fused_qk_norm_rope.store(enabled, std::memory_order_relaxed);
+}
+
+bool FusedQkNormRopeEnabled() { return fused_qk_norm_rope.load(std::memory_order_relaxed); }
 
 Attention::Attention(int64_t dim, int64_t num_heads, bool qk_norm, const at::TensorOptions& options,
                      LinearInit init)
@@ -217,12 +318,17 @@ at::Tensor Attention::Forward(const at::Tensor& x, const Rope2D* rope) const {
   const int64_t batch = x.size(0);
   const int64_t tokens = x.size(1);
   const int64_t dim = x.size(2);
-  const at::Tensor qkv = qkv_->Forward(x)
-                             .reshape({batch, tokens, 3, num_heads_, dim / num_heads_})
+  const at::Tensor projected = qkv_->Forward(x);
+  const at::Tensor qkv = projected.reshape({batch, tokens, 3, num_heads_, dim / num_heads_})
                              .permute({2, 0, 3, 1, 4});
+  const at::Tensor v = qkv[2];
+  if (q_norm_ && rope != nullptr && FusedQkNormRopeApplies(projected, *q_norm_, *k_norm_, *rope)) {
+    const auto [q, k] = FusedQkNormRope(projected, num_heads_, *q_norm_, *k_norm_, *rope);
+    const at::Tensor out = ScaledDotProductAttention(q, k, v);
+    return proj_->Forward(out.transpose(1, 2).reshape({batch, tokens, dim}));
+  }
   at::Tensor q = qkv[0];
   at::Tensor k = qkv[1];
-  const at::Tensor v = qkv[2];
   if (q_norm_) {
     q = q_norm_->Forward(q);
     k = k_norm_->Forward(k);

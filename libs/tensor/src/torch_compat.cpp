@@ -139,6 +139,15 @@ AutocastRegion::~AutocastRegion() {
   SetAutocast(device_, previous_enabled_, previous_dtype_);
 }
 
+bool AutocastActive(at::DeviceType device) { return AutocastEnabled(device); }
+
+void* CurrentCudaStream() {
+#ifdef COLON3R_WITH_CUDA
+  if (at::hasCUDA()) return c10::cuda::getCurrentCUDAStream().stream();
+#endif
+  return nullptr;
+}
+
 void CudaSynchronize() {
 #ifdef COLON3R_WITH_CUDA
   if (at::hasCUDA()) c10::cuda::device_synchronize();

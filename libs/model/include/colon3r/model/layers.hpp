@@ -83,6 +83,7 @@ class LayerNorm : public torch::nn::Module, public Initializable {
   void ResetParameters(at::Generator& generator) override;
   const at::Tensor& weight() const { return weight_; }  // [dim], undefined without affine
   const at::Tensor& bias() const { return bias_; }
+  double eps() const { return eps_; }
 
  private:
   at::Tensor weight_;
@@ -167,12 +168,24 @@ class Rope2D {
   // t: [B,heads,N,head_dim] with B == B' or B' == 1 -> same shape.
   at::Tensor Apply(const at::Tensor& t) const;
   const at::Tensor& positions() const { return positions_; }
+  // [table_length, head_dim/2] angle tables of the given dtype (row p: coordinate p).
+  const at::Tensor& cos_table() const { return cos_table_; }
+  const at::Tensor& sin_table() const { return sin_table_; }
 
  private:
   at::Tensor positions_;
+  at::Tensor cos_table_, sin_table_;
   // [B',1,N,head_dim/2] rows of the cos / sin tables at the y and x coordinates.
   at::Tensor cos_y_, sin_y_, cos_x_, sin_x_;
 };
+
+// The fused q/k LayerNorm + RoPE kernel (src/qk_norm_rope.cu) replaces those ~25 operators of
+// Attention::Forward when it applies: a CUDA build, CUDA inputs, QK-norm and RoPE both on, no
+// autograd (GradMode off: inference, the teacher, the reference), no autocast, and one dtype
+// (float32, float16 or bfloat16) for the qkv output, the norms and the RoPE tables. On by
+// default; process-wide switch for A/B benchmarks and the GPU tests (thread-safe).
+void SetFusedQkNormRope(bool enabled);
+bool FusedQkNormRopeEnabled();
 
 // Multi-head self-attention (§3.4): qkv Linear (outputs [q|k|v], head-major), optional QK
 // LayerNorm (eps 1e-5) on each head vector, optional RoPE after it, softmax(q k^T/sqrt(d)) v

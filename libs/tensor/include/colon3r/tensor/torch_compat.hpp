@@ -64,6 +64,9 @@ class AutocastRegion {
   at::ScalarType previous_dtype_;
 };
 
+// Whether autocast is on for `device` in this thread (the query's name moved in LibTorch 2.4).
+bool AutocastActive(at::DeviceType device);
+
 // CUDA helpers for benchmarks; without CUDA they do nothing / return 0.
 void CudaSynchronize();
 void CudaResetPeakMemory();
@@ -73,6 +76,9 @@ int64_t CudaPeakAllocatedBytes();
 int64_t CudaPeakReservedBytes();
 // "NVIDIA H100 80GB HBM3" or "" without CUDA.
 std::string CudaDeviceName();
+// The current CUDA stream of the current device as a cudaStream_t (void* here, so that callers
+// need no CUDA header), for the project's own kernels; nullptr without CUDA.
+void* CurrentCudaStream();
 
 // A CUDA graph of a fixed-shape computation (LibTorch's at::cuda::CUDAGraph). Capture runs
 // `body` `warmup` times on a side stream (cuBLAS / cuDNN handles, kernel selection), then once
