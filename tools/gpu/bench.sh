@@ -7,9 +7,9 @@
 #   update   one stage-2 update (Colon3R mode: teacher, reliability, 3 source + 1 target
 #            microbatch of 8 frames, gate) with the `small` preset at 224 px and with VGGT-1B at
 #            518 px (LoRA r16 on the last 12 global blocks), random Theta_0;
-#   split    the aggregator alone (no head) at 1 / 8 / 32 frames, bf16-heads + graph, with the
-#            fused q/k norm + RoPE kernel on and off: the heads are the difference to the predict
-#            rows, the kernel's gain the difference of the pairs;
+#   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
+#            RoPE kernel on and off (its gain, and its error against float32), then the
+#            aggregator alone (no head): the heads are the difference;
 #   reliability  METHOD.md §5 reliability of one 8-frame 518 x 518 window (56 pairs), CUDA and CPU;
 #   ceiling  tools/gpu/block_ceiling.py: one VGGT block's operators in PyTorch at the same shapes.
 # COLON3R_BENCH_PARTS="predict update" selects parts (default: all); COLON3R_BENCH_ITERS the timed runs.
@@ -29,8 +29,10 @@ for part in ${COLON3R_BENCH_PARTS:-predict split update reliability ceiling}; do
       ;;
     split)
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \
-        --graph --fused on,off --parts aggregator --iters "$ITERS" --warmup 3 \
-        --json "$R/bench-split.json" |
+        --graph --fused on,off --iters "$ITERS" --warmup 3 --json "$R/bench-fused.json" |
+        tee "$R/bench-fused.md"
+      "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \
+        --graph --parts aggregator --iters "$ITERS" --warmup 3 --json "$R/bench-split.json" |
         tee "$R/bench-split.md"
       ;;
     reliability)

@@ -79,6 +79,45 @@ def block_ops(batch, tokens):
     return {name: timed(fn) for name, fn in ops.items()}
 
 
+def cudnn_probe():
+    """Whether cuDNN's SDPA takes VGGT's attention inputs (q, k contiguous as the fused q/k norm +
+    RoPE kernel writes them; v a strided view of the qkv output), why not if it refuses, and its
+    time against flash at the global-attention shapes."""
+    import warnings
+    from torch.nn.attention import SDPBackend, sdpa_kernel
+    print()
+    print("| frames | attention | layout of v | flash ms | cudnn ms | cudnn refused because |")
+    print("|---|---|---|---|---|---|")
+    for frames in (1, 8, 32):
+        for kind, batch, tokens in (("frame", frames, TOK), ("global", 1, TOK * frames)):
+            q = torch.randn(batch, HEADS, tokens, HD, device=dev, dtype=dt)
+            k = torch.randn_like(q)
+            qkv = torch.randn(batch, tokens, 3, HEADS, HD, device=dev, dtype=dt)
+            for layout, v in (("qkv view", qkv.permute(2, 0, 3, 1, 4)[2]),
+                              ("contiguous", torch.randn_like(q))):
+                times = {}
+                reason = ""
+                for name, backend in (("flash", SDPBackend.FLASH_ATTENTION),
+                                      ("cudnn", SDPBackend.CUDNN_ATTENTION)):
+                    with warnings.catch_warnings(record=True) as caught:
+                        warnings.simplefilter("always")
+                        try:
+                            with sdpa_kernel(backend):
+                                times[name] = timed(lambda: F.scaled_dot_product_attention(q, k, v))
+                        except RuntimeError as e:
+                            times[name] = float("nan")
+                            if name == "cudnn":
+                                # LibTorch warns "CuDNN attention kernel not used because:" and
+                                # then one line per failed check.
+                                said = [str(w.message).splitlines()[0] for w in caught]
+                                at = [i for i, m in enumerate(said) if "CuDNN attention" in m]
+                                reason = "; ".join(said[at[-1] + 1:] if at else said)
+                                reason = (reason or str(e).splitlines()[0])[:300]
+                print(f"| {frames} | {kind} | {layout} | {times['flash']:.3f} | {times['cudnn']:.3f} "
+                      f"| {reason} |")
+                torch.cuda.empty_cache()
+
+
 def main():
     print(f"card: {torch.cuda.get_device_name()}, torch {torch.__version__}, bf16, CUDA graph replay")
     print()
@@ -98,6 +137,7 @@ def main():
     for frames in (1, 8, 32):
         total = 48 * sums[(frames, "frame")] + 24 * sums[(frames, "global")]
         print(f"| {frames} | {total:.1f} |")
+    cudnn_probe()
 
 
 if __name__ == "__main__":

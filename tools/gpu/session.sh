@@ -3,7 +3,7 @@
 # binaries the probes need (tools/gpu/build.sh, no ctest), then runs each step in turn with the
 # time that is left (a step that overruns is killed, the next one still runs), so one call always
 # brings back what it could measure. Logs and tables land under $OUT/<step>.
-#   COLON3R_SESSION_STEPS  steps in order (default: "gtest probe split update reliability ceiling
+#   COLON3R_SESSION_STEPS  steps in order (default: "gtest probe split ceiling update reliability
 #       paper"): gtest = the CUDA tests of model_test (fused kernel, bf16 paths, graph replay) and
 #       reliability_test (CUDA = CPU); probe = tools/gpu/services_probe.sh; paper = the GPU test
 #       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); any other = that
@@ -21,7 +21,7 @@ COLON3R_GPU_CTEST=0 COLON3R_GPU_TARGETS="${COLON3R_GPU_TARGETS:-colon3r colon3r-
 tail -1 "$OUT/build.log"
 export LD_LIBRARY_PATH=$L:$L/blas:$L/lapack:$PWD/.deps/protobuf/usr/lib/x86_64-linux-gnu${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
 export PATH=$PWD/.deps/root/usr/bin:$PATH
-for step in ${COLON3R_SESSION_STEPS:-gtest probe split update reliability ceiling paper}; do
+for step in ${COLON3R_SESSION_STEPS:-gtest probe split ceiling update reliability paper}; do
   left=$(( budget - ($(date +%s) - t0) ))
   if [ "$left" -lt 20 ]; then echo "gpu/session: $step not run (no time left)"; continue; fi
   mkdir -p "$OUT/$step"

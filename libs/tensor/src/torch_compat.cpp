@@ -80,6 +80,12 @@ Status SetAttentionBackend(AttentionBackend backend) {
 #if COLON3R_TORCH_AT_LEAST(2, 3)
   at::globalContext().setSDPUseCuDNN(backend == AttentionBackend::kAll ||
                                      backend == AttentionBackend::kCudnn);
+#if COLON3R_TORCH_AT_LEAST(2, 5)
+  // The "overrideable" backend (other devices' kernels, 2.5+) answers "Invalid backend" for CUDA
+  // inputs when it is reached: off unless every backend is allowed, so that a refused choice
+  // says why (LibTorch's "... not used because" warnings) instead.
+  at::globalContext().setSDPUseOverrideable(backend == AttentionBackend::kAll);
+#endif
 #else
   if (backend == AttentionBackend::kCudnn) {
     return UnimplementedError("attention backend 'cudnn' needs LibTorch >= 2.3 (this is " +
