@@ -3,11 +3,13 @@
 # binaries the probes need (tools/gpu/build.sh, no ctest), then runs each step in turn with the
 # time that is left (a step that overruns is killed, the next one still runs), so one call always
 # brings back what it could measure. Logs and tables land under $OUT/<step>.
-#   COLON3R_SESSION_STEPS  steps in order (default: "gtest probe split ceiling update reliability
+#   COLON3R_SESSION_STEPS  steps in order (default: "gtest probe split profile ceiling update reliability
 #       paper"): gtest = the CUDA tests of model_test (fused kernel, bf16 paths, graph replay) and
 #       reliability_test (CUDA = CPU); probe = tools/gpu/services_probe.sh; paper = the GPU test
-#       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); any other = that
-#       part of tools/gpu/bench.sh
+#       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); profile = a Kineto
+#       trace of the 8-frame VGGT-1B forward (tools/bench/vggt_profile, built in this step, its
+#       build allowed to fail alone) summarised per kernel family (tools/gpu/trace_summary.py);
+#       any other = that part of tools/gpu/bench.sh
 #   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin)
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -21,7 +23,7 @@ COLON3R_GPU_CTEST=0 COLON3R_GPU_TARGETS="${COLON3R_GPU_TARGETS:-colon3r colon3r-
 tail -1 "$OUT/build.log"
 export LD_LIBRARY_PATH=$L:$L/blas:$L/lapack:$PWD/.deps/protobuf/usr/lib/x86_64-linux-gnu${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
 export PATH=$PWD/.deps/root/usr/bin:$PATH
-for step in ${COLON3R_SESSION_STEPS:-gtest probe split ceiling update reliability paper}; do
+for step in ${COLON3R_SESSION_STEPS:-gtest probe split profile ceiling update reliability paper}; do
   left=$(( budget - ($(date +%s) - t0) ))
   if [ "$left" -lt 20 ]; then echo "gpu/session: $step not run (no time left)"; continue; fi
   mkdir -p "$OUT/$step"
@@ -31,6 +33,17 @@ for step in ${COLON3R_SESSION_STEPS:-gtest probe split ceiling update reliabilit
     { timeout -k 5 "$left" "$B/model_test" --gtest_filter='*Cuda*:*Fused*' --gtest_brief=1 &&
       timeout -k 5 "$left" "$B/reliability_test" --gtest_filter='*Cuda*' --gtest_brief=1; } \
       > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
+  elif [ "$step" = profile ]; then
+    B=${COLON3R_BUILD_DIR:-build-gpu}
+    {
+      timeout -k 5 "$left" cmake --build "$B" --target vggt_profile > "$OUT/$step/build.log" 2>&1 &&
+        for f in on off; do
+          timeout -k 5 "$left" "$B/bin/vggt_profile" --frames 8 --fused $f --out "/tmp/trace-$f.json" &&
+            echo "### 8 frames, bf16-heads, fused q/k norm + RoPE $f" && echo &&
+            python3 tools/gpu/trace_summary.py "/tmp/trace-$f.json" 2 --top 20 && echo
+        done
+    } > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
+    tail -20 "$OUT/$step/build.log" >> "$OUT/$step/stderr.log"
   elif [ "$step" = probe ]; then
     OUT="$OUT/$step" timeout -k 5 "$left" bash tools/gpu/services_probe.sh > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
   elif [ "$step" = paper ]; then

@@ -1,0 +1,104 @@
+// A profile of VGGT forwards: LibTorch's Kineto profiler around `--repeat` eager forwards of a
+// random-weight preset after `--warmup` untimed ones, written as a Chrome trace (chrome://tracing,
+// Perfetto) that tools/gpu/trace_summary.py turns into a table of GPU kernel time per kernel
+// family. Eager, not graph replay: the kernels are the same, and every one shows in the trace.
+//
+//   vggt_profile --config vggt_1b --frames 8 --size 518 --precision bf16-heads [--fused on|off]
+//                [--parts all|aggregator] --out trace.json
+#include <ATen/ATen.h>
+#include <c10/core/GradMode.h>
+#include <torch/csrc/autograd/profiler_kineto.h>
+
+#include <cstdio>
+#include <set>
+#include <string>
+
+#include "colon3r/core/flags.hpp"
+#include "colon3r/core/status.hpp"
+#include "colon3r/model/layers.hpp"
+#include "colon3r/model/vggt.hpp"
+#include "colon3r/model/vggt_config.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
+
+namespace colon3r {
+namespace {
+
+const std::vector<FlagSpec> kFlags = {
+    {"config", "model preset: vggt_1b, small or tiny", false, false, "vggt_1b"},
+    {"frames", "frames per forward", false, false, "8"},
+    {"size", "square frame size in pixels (multiple of 14)", false, false, "518"},
+    {"precision", "f32, autocast, bf16 or bf16-heads", false, false, "bf16-heads"},
+    {"fused", "the fused q/k norm + RoPE kernel: on or off", false, false, "on"},
+    {"parts", "all (every head but track) or aggregator", false, false, "all"},
+    {"warmup", "untraced forwards first", false, false, "3"},
+    {"repeat", "traced forwards", false, false, "2"},
+    {"out", "the Chrome trace (JSON) to write", false, true, ""},
+};
+
+Status Run(const Flags& flags) {
+  if (!CudaAvailable()) return UnavailableError("vggt_profile: needs a CUDA device");
+  ASSIGN_OR_RETURN(const model::VggtConfig config,
+                   model::VggtConfig::FromPreset(flags.Get("config")));
+  ASSIGN_OR_RETURN(const long long frames, flags.GetIntAtLeast("frames", 1));
+  ASSIGN_OR_RETURN(const long long size, flags.GetIntAtLeast("size", config.patch_size));
+  ASSIGN_OR_RETURN(const long long warmup, flags.GetIntAtLeast("warmup", 0));
+  ASSIGN_OR_RETURN(const long long repeat, flags.GetIntAtLeast("repeat", 1));
+  ASSIGN_OR_RETURN(const model::InferencePrecision precision,
+                   model::ParseInferencePrecision(flags.Get("precision")));
+  const std::string fused = flags.Get("fused");
+  const std::string parts = flags.Get("parts");
+  if (fused != "on" && fused != "off") return InvalidArgumentError("--fused: expected on or off");
+  if (parts != "all" && parts != "aggregator") {
+    return InvalidArgumentError("--parts: expected all or aggregator");
+  }
+  if (size % config.patch_size != 0) {
+    return InvalidArgumentError("--size: must be a multiple of " +
+                                std::to_string(config.patch_size));
+  }
+  model::SetFusedQkNormRope(fused == "on");
+  RETURN_IF_ERROR(SetAttentionBackend(AttentionBackend::kFlashOrEfficient));
+  ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> vggt, model::CreateVggt(config, 0));
+  vggt->eval();
+  vggt->to(at::Device(at::kCUDA));
+  c10::NoGradGuard no_grad;
+  model::VggtForwardOptions options;
+  RETURN_IF_ERROR(vggt->SetInferencePrecision(precision, &options));
+  if (parts == "aggregator") options.camera = options.depth = options.points = false;
+  const at::Tensor images =
+      at::rand({1, frames, 3, size, size}, at::TensorOptions(at::kFloat).device(at::kCUDA));
+  for (long long i = 0; i < warmup; ++i) RETURN_IF_ERROR(vggt->Forward(images, options).status());
+  CudaSynchronize();
+
+  namespace prof = torch::profiler::impl;
+  const prof::ProfilerConfig profiler(prof::ProfilerState::KINETO);
+  const std::set<prof::ActivityType> activities = {prof::ActivityType::CPU,
+                                                   prof::ActivityType::CUDA};
+  torch::autograd::profiler::prepareProfiler(profiler, activities);
+  torch::autograd::profiler::enableProfiler(profiler, activities);
+  for (long long i = 0; i < repeat; ++i) RETURN_IF_ERROR(vggt->Forward(images, options).status());
+  CudaSynchronize();
+  const auto result = torch::autograd::profiler::disableProfiler();
+  result->save(flags.Get("out"));
+  std::printf("vggt_profile: %s, %lld frames of %lld px, %s, fused %s, %s: %lld forwards -> %s\n",
+              flags.Get("config").c_str(), frames, size, flags.Get("precision").c_str(),
+              fused.c_str(), parts.c_str(), repeat, flags.Get("out").c_str());
+  return OkStatus();
+}
+
+}  // namespace
+}  // namespace colon3r
+
+int main(int argc, char** argv) {
+  auto flags = colon3r::Flags::Parse(argc, argv, 1, colon3r::kFlags);
+  if (!flags.ok()) {
+    std::fprintf(stderr, "%s\nusage:\n%s", flags.status().ToString().c_str(),
+                 colon3r::Flags::Usage(colon3r::kFlags).c_str());
+    return 2;
+  }
+  const colon3r::Status s = colon3r::Run(*flags);
+  if (!s.ok()) {
+    std::fprintf(stderr, "vggt_profile: %s\n", s.ToString().c_str());
+    return 1;
+  }
+  return 0;
+}
