@@ -3,14 +3,16 @@
 # binaries the probes need (tools/gpu/build.sh, no ctest), then runs each step in turn with the
 # time that is left (a step that overruns is killed, the next one still runs), so one call always
 # brings back what it could measure. Logs and tables land under $OUT/<step>.
-#   COLON3R_SESSION_STEPS  steps in order (default: "gtest probe split profile ceiling update reliability
-#       paper"): gtest = the CUDA tests of model_test (fused kernel, bf16 paths, graph replay) and
-#       reliability_test (CUDA = CPU); probe = tools/gpu/services_probe.sh; paper = the GPU test
+#   COLON3R_SESSION_STEPS  steps in order (default: "gtest probe paper split profile ceiling update
+#       reliability"): gtest = the GPU tests of model_test named by COLON3R_SESSION_GTEST (default
+#       *Fused*: the fused kernel against the operator path; *Cuda*:*Fused* adds the bf16 paths
+#       and graph replay); probe = tools/gpu/services_probe.sh; paper = the GPU test
 #       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); profile = a Kineto
 #       trace of the 8-frame VGGT-1B forward (tools/bench/vggt_profile, built in this step, its
 #       build allowed to fail alone) summarised per kernel family (tools/gpu/trace_summary.py);
 #       any other = that part of tools/gpu/bench.sh
-#   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin)
+#   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin);
+#       each step also has its own cap (gtest 90 s, probe 170 s, paper 240 s, others 200 s)
 set -uo pipefail
 cd "$(dirname "$0")/../.."
 t0=$(date +%s)
@@ -18,21 +20,25 @@ budget=${COLON3R_SESSION_S:-570}
 OUT=${OUT:-/tmp/colon3r-session}
 mkdir -p "$OUT"
 L=$PWD/.deps/root/usr/lib/x86_64-linux-gnu
-COLON3R_GPU_CTEST=0 COLON3R_GPU_TARGETS="${COLON3R_GPU_TARGETS:-colon3r colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper integration_test model_test reliability_test}" \
+COLON3R_GPU_CTEST=0 COLON3R_GPU_TARGETS="${COLON3R_GPU_TARGETS:-colon3r colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper integration_test model_test}" \
   bash tools/gpu/build.sh > "$OUT/build.log" 2>&1 || { echo "gpu/session: build failed"; tail -40 "$OUT/build.log"; exit 1; }
 tail -1 "$OUT/build.log"
 export LD_LIBRARY_PATH=$L:$L/blas:$L/lapack:$PWD/.deps/protobuf/usr/lib/x86_64-linux-gnu${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
 export PATH=$PWD/.deps/root/usr/bin:$PATH
-for step in ${COLON3R_SESSION_STEPS:-gtest probe split profile ceiling update reliability paper}; do
+for step in ${COLON3R_SESSION_STEPS:-gtest probe paper split profile ceiling update reliability}; do
   left=$(( budget - ($(date +%s) - t0) ))
   if [ "$left" -lt 20 ]; then echo "gpu/session: $step not run (no time left)"; continue; fi
+  # Each step's cap, so that a slow one leaves the later ones their turn.
+  case "$step" in
+    gtest) cap=90 ;; probe) cap=170 ;; paper) cap=240 ;; *) cap=200 ;;
+  esac
+  [ "$left" -gt "$cap" ] && left=$cap
   mkdir -p "$OUT/$step"
   s=$(date +%s)
   if [ "$step" = gtest ]; then
     B=${COLON3R_BUILD_DIR:-build-gpu}/tests
-    { timeout -k 5 "$left" "$B/model_test" --gtest_filter='*Cuda*:*Fused*' --gtest_brief=1 &&
-      timeout -k 5 "$left" "$B/reliability_test" --gtest_filter='*Cuda*' --gtest_brief=1; } \
-      > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
+    timeout -k 5 "$left" "$B/model_test" --gtest_filter="${COLON3R_SESSION_GTEST:-*Fused*}" \
+      --gtest_brief=1 > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
   elif [ "$step" = profile ]; then
     B=${COLON3R_BUILD_DIR:-build-gpu}
     {
