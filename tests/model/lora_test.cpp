@@ -212,3 +212,87 @@ TEST(ApplyLora, AdaptersFollowTheModelToAnotherDtype) {
 
 }  // namespace
 }  // namespace colon3r::model
+
+namespace colon3r::model {
+namespace {
+
+// Activation checkpointing (Aggregator::Forward's `checkpoint`, VggtForwardOptions): the loss
+// and every gradient equal those of the run that keeps its activations, bit for bit on the CPU.
+// `lora_only`: everything but the adapters frozen (stage 2), so the first adapted block's input
+// needs no gradient and only its parameters do.
+void ExpectCheckpointingChangesNothing(bool lora_only) {
+  auto loaded = LoadVggt(test_util::TinyWeightsPath(), at::kFloat);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  Vggt& model = **loaded;
+  ASSERT_OK(ApplyLora(model, SmallLora(), 3));
+  PerturbLoraB(model, 4);
+  for (auto& item : model.named_parameters()) {
+    item.value().set_requires_grad(!lora_only || IsLoraKey(item.key()));
+  }
+  colon3r::ManualSeedCpu(11);
+  const at::Tensor images = at::rand({1, 2, 3, 28, 42});
+  auto run = [&](bool checkpoint, std::map<std::string, at::Tensor>* grads) {
+    VggtForwardOptions options;
+    options.activation_checkpointing = checkpoint;
+    for (auto& item : model.named_parameters()) item.value().mutable_grad() = at::Tensor();
+    auto out = model.Forward(images, options);
+    COLON3R_CHECK(out.ok()) << out.status();
+    const at::Tensor loss = out->depth.square().mean() + out->world_points.abs().mean() +
+                            out->pose_enc.square().mean() + out->depth_conf.mean();
+    loss.backward();
+    for (const auto& item : model.named_parameters()) {
+      // Undefined where the loss does not reach: compared as such.
+      if (item.value().requires_grad()) {
+        const at::Tensor& g = item.value().grad();
+        (*grads)[item.key()] = g.defined() ? g.clone() : at::Tensor();
+      }
+    }
+    return loss.detach();
+  };
+  std::map<std::string, at::Tensor> stored, recomputed;
+  const at::Tensor loss_stored = run(false, &stored);
+  const at::Tensor loss_recomputed = run(true, &recomputed);
+  EXPECT_TRUE(at::equal(loss_stored, loss_recomputed));
+  ASSERT_EQ(stored.size(), recomputed.size());
+  int64_t adapters = 0;
+  int64_t reached = 0;
+  for (const auto& [name, g] : stored) {
+    ASSERT_EQ(g.defined(), recomputed.at(name).defined()) << name;
+    if (!g.defined()) continue;
+    ++reached;
+    EXPECT_TRUE(at::equal(g, recomputed.at(name)))
+        << name << " differs by " << MaxRelativeError(recomputed.at(name), g);
+    if (IsLoraKey(name)) {
+      ++adapters;
+      EXPECT_GT(g.abs().sum().item<double>(), 0.0) << name;
+    }
+  }
+  EXPECT_GT(adapters, 0);
+  EXPECT_GT(reached, static_cast<int64_t>(stored.size()) / 2);
+}
+
+TEST(ActivationCheckpointing, EveryParameterGetsTheGradientOfTheRunThatKeepsActivations) {
+  ExpectCheckpointingChangesNothing(false);
+}
+
+TEST(ActivationCheckpointing, AdaptersAloneGetTheGradientOfTheRunThatKeepsActivations) {
+  ExpectCheckpointingChangesNothing(true);
+}
+
+TEST(ActivationCheckpointing, WithoutAutogradItIsThePlainForward) {
+  auto loaded = LoadVggt(test_util::TinyWeightsPath(), at::kFloat);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  colon3r::ManualSeedCpu(11);
+  const at::Tensor images = at::rand({1, 2, 3, 28, 42});
+  c10::NoGradGuard no_grad;
+  VggtForwardOptions options;
+  auto plain = (*loaded)->Forward(images, options);
+  options.activation_checkpointing = true;
+  auto checkpointed = (*loaded)->Forward(images, options);
+  ASSERT_TRUE(plain.ok() && checkpointed.ok());
+  EXPECT_TRUE(at::equal(plain->depth, checkpointed->depth));
+  EXPECT_TRUE(at::equal(plain->world_points, checkpointed->world_points));
+}
+
+}  // namespace
+}  // namespace colon3r::model

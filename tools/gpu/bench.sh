@@ -6,7 +6,8 @@
 #            checked against the float32 forward of the same random weights;
 #   update   one stage-2 update (Colon3R mode: teacher, reliability, 3 source + 1 target
 #            microbatch of 8 frames, gate) with the `small` preset at 224 px and with VGGT-1B at
-#            518 px (LoRA r16 on the last 12 global blocks), random Theta_0;
+#            518 px (LoRA r16 on the last 12 global blocks), random Theta_0; VGGT-1B once more with
+#            run.activation_checkpointing (the student card's peak memory);
 #   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
 #            RoPE kernel on and off (its gain, and its error against float32), then the
 #            aggregator alone (no head): the heads are the difference;
@@ -54,10 +55,13 @@ for part in ${COLON3R_BENCH_PARTS:-predict split update reliability ceiling}; do
         [ -d "$D/data/$1" ] || "$BIN" simulate --domain "$1" --format "$2" --frames 24 \
           --seed "$3" --size 518x392 --out "$D/data/$1" >/dev/null
       done
-      for preset in small vggt_1b; do
+      # vggt_1b twice: activations kept, then recomputed (run.activation_checkpointing).
+      for variant in small vggt_1b vggt_1b-ckpt; do
+        preset=${variant%-ckpt}
+        ckpt=false; [ "$variant" != "$preset" ] && ckpt=true
         size=224; blocks=4; updates=$ITERS
         if [ "$preset" = vggt_1b ]; then size=518; blocks=12; updates=$(( ITERS < 5 ? ITERS : 5 )); fi
-        cat > "$D/$preset.pbtxt" <<CFG
+        cat > "$D/$variant.pbtxt" <<CFG
 logging { level: "warn" }
 seed: 1
 window { frames: 8 }
@@ -71,10 +75,11 @@ data {
   source { format: "simcol3d" root: "$D/data/synthetic" stride: 4 }
   target { format: "video" root: "$D/data/invivo" stride: 4 }
 }
-run { dir: "$D/run-$preset" device: "cuda" }
+run { dir: "$D/run-$variant" device: "cuda" activation_checkpointing: $ckpt }
 CFG
-        "$BIN" bench-update --config "$D/$preset.pbtxt" --random-theta0 --updates "$updates" \
-          --warmup 2 --json "$R/bench-update-$preset.json" | tee "$R/bench-update-$preset.md"
+        echo "### $variant (activation checkpointing $ckpt)"
+        "$BIN" bench-update --config "$D/$variant.pbtxt" --random-theta0 --updates "$updates" \
+          --warmup 2 --json "$R/bench-update-$variant.json" | tee "$R/bench-update-$variant.md"
       done
       ;;
     *) echo "gpu/bench: unknown part '$part' (predict, split, update, reliability, ceiling)" >&2; exit 2 ;;

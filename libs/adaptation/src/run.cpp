@@ -264,6 +264,7 @@ Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& m, const data:
 Result<model::VggtForwardOptions> TrainingForwardOptions(const config::Colon3rConfig& config,
                                                          const at::Device& device) {
   model::VggtForwardOptions forward;
+  forward.activation_checkpointing = config.run().activation_checkpointing();
   const std::string& precision = config.run().precision();
   if (precision == "f32") return forward;
   if (precision != "bf16") {

@@ -115,7 +115,8 @@ void Aggregator::ResetParameters(at::Generator& generator) {
 }
 
 AggregatorOutput Aggregator::Forward(const at::Tensor& images,
-                                     const std::vector<int64_t>& keep_layers) const {
+                                     const std::vector<int64_t>& keep_layers,
+                                     bool checkpoint) const {
   const int64_t batch = images.size(0);
   const int64_t frames = images.size(1);
   const int64_t height = images.size(3);
@@ -163,10 +164,13 @@ AggregatorOutput Aggregator::Forward(const at::Tensor& images,
   AggregatorOutput out;
   out.patch_start_idx = special;
   out.layers.resize(config_.depth);
+  auto run = [checkpoint](const Block& block, const at::Tensor& x, const Rope2D& rope) {
+    return checkpoint ? CheckpointedForward(block, x, &rope) : block.Forward(x, &rope);
+  };
   for (int64_t i = 0; i < config_.depth; ++i) {
-    tokens = frame_blocks_[i]->Forward(tokens.reshape({batch * frames, p, c}), &frame_rope);
+    tokens = run(*frame_blocks_[i], tokens.reshape({batch * frames, p, c}), frame_rope);
     const at::Tensor frame_out = tokens.reshape({batch, frames, p, c});
-    tokens = global_blocks_[i]->Forward(tokens.reshape({batch, frames * p, c}), &global_rope);
+    tokens = run(*global_blocks_[i], tokens.reshape({batch, frames * p, c}), global_rope);
     if (keep[i]) out.layers[i] = at::cat({frame_out, tokens.reshape({batch, frames, p, c})}, -1);
   }
   return out;

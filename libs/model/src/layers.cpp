@@ -1,11 +1,14 @@
 #include "colon3r/model/layers.hpp"
 
 #include <c10/core/GradMode.h>
+#include <torch/csrc/autograd/autograd.h>
+#include <torch/csrc/autograd/custom_function.h>
 
 #include <ATen/CPUGeneratorImpl.h>
 
 #include <atomic>
 #include <cmath>
+#include <optional>
 #include <utility>
 
 #include "colon3r/core/check.hpp"
@@ -276,6 +279,19 @@ Rope2D::Rope2D(at::Tensor positions, int64_t head_dim, at::ScalarType dtype, dou
   angles = at::cat({angles, angles}, -1);
   cos_table_ = angles.cos();
   sin_table_ = angles.sin();
+  GatherRows();
+}
+
+Rope2D Rope2D::FromTables(at::Tensor positions, at::Tensor cos_table, at::Tensor sin_table) {
+  Rope2D rope;
+  rope.positions_ = std::move(positions);
+  rope.cos_table_ = std::move(cos_table);
+  rope.sin_table_ = std::move(sin_table);
+  rope.GatherRows();
+  return rope;
+}
+
+void Rope2D::GatherRows() {
   const at::Tensor y = positions_.select(-1, 0);
   const at::Tensor x = positions_.select(-1, 1);
   cos_y_ = at::embedding(cos_table_, y).unsqueeze(1);
@@ -355,6 +371,75 @@ Block::Block(const BlockOptions& o, const at::TensorOptions& options) : torch::n
 at::Tensor Block::Forward(const at::Tensor& x, const Rope2D* rope) const {
   at::Tensor y = x + ls1_->Forward(attn_->Forward(norm1_->Forward(x), rope));
   return y + ls2_->Forward(mlp_->Forward(norm2_->Forward(y)));
+}
+
+namespace {
+
+// The autograd node of CheckpointedForward. Inputs: x, the block's parameters (so that the output
+// needs a gradient whenever one of them does, even when x does not), the block and the RoPE (by
+// address; the RoPE's tensors are kept in the context, the Rope2D itself is the caller's local).
+// The parameters get their gradients from the inner backward (reentrant), so the node returns
+// none for them.
+struct BlockCheckpoint : public torch::autograd::Function<BlockCheckpoint> {
+  static at::Tensor forward(torch::autograd::AutogradContext* ctx, const at::Tensor& x,
+                            at::TensorList parameters, int64_t block_address,
+                            int64_t rope_address) {
+    const auto* rope = reinterpret_cast<const Rope2D*>(rope_address);
+    const at::DeviceType device = x.device().type();
+    ctx->saved_data["block"] = block_address;
+    ctx->saved_data["x_requires_grad"] = x.requires_grad();
+    ctx->saved_data["parameters"] = static_cast<int64_t>(parameters.size());
+    ctx->saved_data["autocast"] = AutocastActive(device);
+    ctx->saved_data["autocast_dtype"] = static_cast<int64_t>(AutocastDtypeFor(device));
+    ctx->saved_data["rope"] = rope != nullptr;
+    if (rope != nullptr) {
+      ctx->saved_data["positions"] = rope->positions();
+      ctx->saved_data["cos"] = rope->cos_table();
+      ctx->saved_data["sin"] = rope->sin_table();
+    }
+    ctx->save_for_backward({x});
+    return reinterpret_cast<const Block*>(block_address)->Forward(x, rope);
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    const at::Tensor saved = ctx->get_saved_variables()[0];
+    const auto* block = reinterpret_cast<const Block*>(ctx->saved_data["block"].toInt());
+    const bool x_grad = ctx->saved_data["x_requires_grad"].toBool();
+    std::optional<Rope2D> rope;
+    if (ctx->saved_data["rope"].toBool()) {
+      rope.emplace(Rope2D::FromTables(ctx->saved_data["positions"].toTensor(),
+                                      ctx->saved_data["cos"].toTensor(),
+                                      ctx->saved_data["sin"].toTensor()));
+    }
+    const at::Tensor input = saved.detach().requires_grad_(x_grad);
+    at::Tensor y;
+    {
+      torch::autograd::AutoGradMode grad(true);
+      std::optional<AutocastRegion> region;
+      if (ctx->saved_data["autocast"].toBool()) {
+        region.emplace(input.device().type(), true,
+                       static_cast<at::ScalarType>(ctx->saved_data["autocast_dtype"].toInt()));
+      }
+      y = block->Forward(input, rope ? &*rope : nullptr);
+    }
+    torch::autograd::backward({y}, {grads[0].defined() ? grads[0] : at::zeros_like(y)});
+    torch::autograd::variable_list out;
+    out.push_back(x_grad ? input.grad() : at::Tensor());
+    const int64_t parameters = ctx->saved_data["parameters"].toInt();
+    for (int64_t i = 0; i < parameters + 2; ++i) out.emplace_back();
+    return out;
+  }
+};
+
+}  // namespace
+
+at::Tensor CheckpointedForward(const Block& block, const at::Tensor& x, const Rope2D* rope) {
+  if (!at::GradMode::is_enabled()) return block.Forward(x, rope);
+  const std::vector<at::Tensor> parameters = block.parameters();
+  return BlockCheckpoint::apply(x, at::TensorList(parameters),
+                                reinterpret_cast<int64_t>(&block),
+                                reinterpret_cast<int64_t>(rope));
 }
 
 std::vector<std::shared_ptr<Block>> RegisterBlocks(torch::nn::Module& parent,

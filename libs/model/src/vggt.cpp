@@ -164,7 +164,7 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
       // The official inference runs the aggregator under CUDA autocast (bf16 / fp16).
       std::optional<AutocastRegion> region;
       if (autocast) region.emplace(at::kCUDA, true, *options.autocast_dtype);
-      aggregated = aggregator_->Forward(images, keep);
+      aggregated = aggregator_->Forward(images, keep, options.activation_checkpointing);
     }
     // ... and the heads with autocast disabled, each in the dtype of its weights.
     std::optional<AutocastRegion> heads_region;

@@ -147,6 +147,8 @@ AutocastRegion::~AutocastRegion() {
 
 bool AutocastActive(at::DeviceType device) { return AutocastEnabled(device); }
 
+at::ScalarType AutocastDtypeFor(at::DeviceType device) { return AutocastDtype(device); }
+
 void* CurrentCudaStream() {
 #ifdef COLON3R_WITH_CUDA
   if (at::hasCUDA()) return c10::cuda::getCurrentCUDAStream().stream();

@@ -55,8 +55,10 @@ class Aggregator : public torch::nn::Module, public Initializable {
   Aggregator(const VggtConfig& config, const at::TensorOptions& options);
   // images [B,S,3,H,W] in [0,1] (RGB), dtype of the parameters; keep_layers: indices of the
   // aggregated list to return (empty = all). P = 1 + R + (H/p)(W/p) tokens per frame.
-  AggregatorOutput Forward(const at::Tensor& images,
-                           const std::vector<int64_t>& keep_layers = {}) const;
+  // checkpoint: the frame and global blocks through CheckpointedForward (activation
+  // checkpointing: less memory in training, one more forward of them in the backward).
+  AggregatorOutput Forward(const at::Tensor& images, const std::vector<int64_t>& keep_layers = {},
+                           bool checkpoint = false) const;
   void ResetParameters(at::Generator& generator) override;
 
   DinoVisionTransformer& patch_embed() const { return *patch_embed_; }

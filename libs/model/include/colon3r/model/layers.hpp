@@ -171,8 +171,14 @@ class Rope2D {
   // [table_length, head_dim/2] angle tables of the given dtype (row p: coordinate p).
   const at::Tensor& cos_table() const { return cos_table_; }
   const at::Tensor& sin_table() const { return sin_table_; }
+  // The same embedding from tables made earlier (cos_table() / sin_table() of a Rope2D built for
+  // these positions): no new angles, only the gathers.
+  static Rope2D FromTables(at::Tensor positions, at::Tensor cos_table, at::Tensor sin_table);
 
  private:
+  Rope2D() = default;
+  void GatherRows();
+
   at::Tensor positions_;
   at::Tensor cos_table_, sin_table_;
   // [B',1,N,head_dim/2] rows of the cos / sin tables at the y and x coordinates.
@@ -236,6 +242,13 @@ class Block : public torch::nn::Module {
   std::shared_ptr<Mlp> mlp_;
   std::shared_ptr<LayerScale> ls2_;
 };
+
+// block.Forward(x, rope) without keeping its activations (activation checkpointing): the forward
+// runs without autograd, and the backward runs it again with autograd (under the autocast state
+// the forward had) and back-propagates through that, into x and into the block's parameters. Equal
+// to block.Forward, values and gradients, on the CPU bit for bit (no randomness in a block). With
+// autograd off it is block.Forward. The block must outlive the backward.
+at::Tensor CheckpointedForward(const Block& block, const at::Tensor& x, const Rope2D* rope);
 
 // A list of blocks registered as children "0".."n-1" of a container named `name` of `parent`.
 std::vector<std::shared_ptr<Block>> RegisterBlocks(torch::nn::Module& parent,

@@ -53,6 +53,9 @@ struct VggtForwardOptions {
   // parameters' dtype (float32). Needs the model on CUDA; nullopt = everything in the parameters'
   // dtype.
   std::optional<at::ScalarType> autocast_dtype;
+  // Activation checkpointing of the aggregator's frame and global blocks (Aggregator::Forward):
+  // acts only with autograd on; values and gradients unchanged.
+  bool activation_checkpointing = false;
 };
 
 // Inference precisions (bench-predict, predict, live mapping), from a float32 model:

@@ -66,6 +66,8 @@ class AutocastRegion {
 
 // Whether autocast is on for `device` in this thread (the query's name moved in LibTorch 2.4).
 bool AutocastActive(at::DeviceType device);
+// The dtype autocast casts to for `device` in this thread (meaningful while it is active).
+at::ScalarType AutocastDtypeFor(at::DeviceType device);
 
 // CUDA helpers for benchmarks; without CUDA they do nothing / return 0.
 void CudaSynchronize();
