@@ -171,6 +171,8 @@ Status Report(const Flags& flags, const config::Colon3rConfig& config, const Ben
               run.device.is_cuda() ? CudaDeviceName().c_str() : "CPU", run.image_size,
               static_cast<long long>(run.source_microbatches), run.traits.target ? "1" : "no",
               updates, warmup, seconds);
+  std::printf("run.precision %s, activation checkpointing %s\n\n", config.run().precision().c_str(),
+              config.run().activation_checkpointing() ? "on" : "off");
   std::printf("| phase | median ms | p90 ms |\n|---|---|---|\n");
   nlohmann::json j{{"mode", run.name},
                    {"device", run.device.is_cuda() ? CudaDeviceName() : "cpu"},
@@ -178,7 +180,9 @@ Status Report(const Flags& flags, const config::Colon3rConfig& config, const Ben
                    {"source_microbatches", run.source_microbatches},
                    {"updates", updates},
                    {"warmup", warmup},
-                   {"torch", TorchVersionString()}};
+                   {"torch", TorchVersionString()},
+                   {"precision", config.run().precision()},
+                   {"activation_checkpointing", config.run().activation_checkpointing()}};
   const std::vector<std::pair<std::string, const std::vector<double>*>> rows = {
       {"teacher prediction", &phases.predict}, {"teacher reliability", &phases.score},
       {"student step", &phases.step}, {"gate + EMA", &phases.gate}, {"update", &phases.total}};
