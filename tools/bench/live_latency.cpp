@@ -33,6 +33,7 @@
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/model/vggt_config.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
+#include "tool_main.hpp"
 
 namespace colon3r {
 namespace {
@@ -231,16 +232,5 @@ Status Run(const Flags& flags) {
 }  // namespace colon3r
 
 int main(int argc, char** argv) {
-  auto flags = colon3r::Flags::Parse(argc, argv, 1, colon3r::kFlags);
-  if (!flags.ok()) {
-    std::fprintf(stderr, "%s\nusage:\n%s", flags.status().ToString().c_str(),
-                 colon3r::Flags::Usage(colon3r::kFlags).c_str());
-    return 2;
-  }
-  const colon3r::Status s = colon3r::Run(*flags);
-  if (!s.ok()) {
-    std::fprintf(stderr, "live_latency: %s\n", s.ToString().c_str());
-    return 1;
-  }
-  return 0;
+  return colon3r::ToolMain(argc, argv, "live_latency", colon3r::kFlags, colon3r::Run);
 }
