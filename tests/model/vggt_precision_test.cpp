@@ -12,6 +12,7 @@
 #include <c10/core/GradMode.h>
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <memory>
 #include <string>
 #include <tuple>
@@ -164,8 +165,27 @@ class FusedQkNormRopeTest
     if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
     ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAll).ok());
   }
-  void TearDown() override { SetFusedQkNormRope(true); }
+  // Back to what the process started with (COLON3R_FUSED_QK_NORM_ROPE may have switched it off).
+  void TearDown() override { SetFusedQkNormRope(enabled_at_start_); }
+
+  const bool enabled_at_start_ = FusedQkNormRopeEnabled();
 };
+
+// The switch's start value comes from COLON3R_FUSED_QK_NORM_ROPE, read on first use: each case
+// runs in a re-executed child, where nothing has read it yet.
+TEST(FusedQkNormRopeSwitchDeathTest, StartsAsTheEnvironmentSays) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  auto starts = [](const char* value) {
+    setenv("COLON3R_FUSED_QK_NORM_ROPE", value, 1);
+    std::exit(FusedQkNormRopeEnabled() ? 1 : 2);
+  };
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("1"), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
+  EXPECT_EXIT(starts("0"), ::testing::ExitedWithCode(2), "");
+  EXPECT_DEATH(starts("no"), "COLON3R_FUSED_QK_NORM_ROPE=\"no\": expected on, off, 1 or 0");
+}
 
 TEST_P(FusedQkNormRopeTest, EqualsTheOperatorPath) {
   const auto [batch, tokens, heads, head_dim, broadcast] = GetParam();

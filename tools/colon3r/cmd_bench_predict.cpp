@@ -73,8 +73,10 @@ Result<std::vector<AttentionBackend>> ParseBackends(const std::string& text) {
   return out;
 }
 
-// --fused: "on", "off" or both, in the given order.
+// --fused: "on", "off" or both, in the given order; empty: the process's own setting
+// (COLON3R_FUSED_QK_NORM_ROPE, on unless it says off).
 Result<std::vector<bool>> ParseOnOff(const std::string& text) {
+  if (text.empty()) return std::vector<bool>{model::FusedQkNormRopeEnabled()};
   std::vector<bool> out;
   for (const std::string& item : SplitCommas(text)) {
     if (item != "on" && item != "off") {
@@ -355,8 +357,8 @@ Command BenchPredictCommand() {
             false, false, "flash_or_efficient"},
            {"fused",
             "the fused q/k norm + RoPE kernel (CUDA, bf16 / f32 without autocast): on, off or "
-            "on,off (both, for the A/B)",
-            false, false, "on"},
+            "on,off (both, for the A/B); default: as COLON3R_FUSED_QK_NORM_ROPE says (on)",
+            false, false, ""},
            {"parts", "all (every head but track) or aggregator (no head: the split of the time)",
             false, false, "all"},
            {"graph", "also time each non-autocast precision as a replayed CUDA graph", true, false,

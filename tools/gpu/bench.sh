@@ -30,7 +30,7 @@ for part in ${COLON3R_BENCH_PARTS:-predict split update reliability ceiling}; do
       ;;
     split)
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \
-        --graph --fused on,off --iters "$ITERS" --warmup 3 --json "$R/bench-fused.json" |
+        --graph --fused "${COLON3R_BENCH_FUSED:-on,off}" --iters "$ITERS" --warmup 3 --json "$R/bench-fused.json" |
         tee "$R/bench-fused.md"
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \
         --graph --parts aggregator --iters "$ITERS" --warmup 3 --json "$R/bench-split.json" |

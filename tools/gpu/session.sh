@@ -10,7 +10,8 @@
 #       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); profile = a Kineto
 #       trace of the 8-frame VGGT-1B forward (tools/bench/vggt_profile, built in this step, its
 #       build allowed to fail alone) summarised per kernel family (tools/gpu/trace_summary.py);
-#       any other = that part of tools/gpu/bench.sh
+#       any other = that part of tools/gpu/bench.sh. When the gtest step fails, the later steps
+#       run with the fused kernel off (COLON3R_FUSED_QK_NORM_ROPE=off, COLON3R_BENCH_FUSED=off)
 #   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin);
 #       each step also has its own cap (gtest 90 s, probe 170 s, paper 240 s, others 200 s)
 set -uo pipefail
@@ -43,7 +44,7 @@ for step in ${COLON3R_SESSION_STEPS:-gtest probe paper split profile ceiling upd
     B=${COLON3R_BUILD_DIR:-build-gpu}
     {
       timeout -k 5 "$left" cmake --build "$B" --target vggt_profile > "$OUT/$step/build.log" 2>&1 &&
-        for f in on off; do
+        for f in $(echo "${COLON3R_BENCH_FUSED:-on,off}" | tr , " "); do
           timeout -k 5 "$left" "$B/bin/vggt_profile" --frames 8 --fused $f --out "/tmp/trace-$f.json" &&
             echo "### 8 frames, bf16-heads, fused q/k norm + RoPE $f" && echo &&
             python3 tools/gpu/trace_summary.py "/tmp/trace-$f.json" 2 --top 20 && echo
@@ -60,6 +61,12 @@ for step in ${COLON3R_SESSION_STEPS:-gtest probe paper split profile ceiling upd
   fi
   rc=$?
   echo "gpu/session: $step rc=$rc in $(( $(date +%s) - s )) s"
+  # The fused kernel failing its tests must not take the later measurements with it: they run
+  # on the operator path (every process of a run inherits the switch).
+  if [ "$step" = gtest ] && [ "$rc" != 0 ]; then
+    export COLON3R_FUSED_QK_NORM_ROPE=off COLON3R_BENCH_FUSED=off
+    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=off"
+  fi
   cat "$OUT/$step/table.md"; tail -5 "$OUT/$step/stderr.log"
 done
 # services_probe keeps whole run folders: keep only logs and tables for the trip back.

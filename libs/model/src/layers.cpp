@@ -8,7 +8,9 @@
 
 #include <atomic>
 #include <cmath>
+#include <cstdlib>
 #include <optional>
+#include <string>
 #include <utility>
 
 #include "colon3r/core/check.hpp"
@@ -20,13 +22,31 @@
 namespace colon3r::model {
 namespace {
 
-std::atomic<bool> fused_qk_norm_rope{true};
+// The switch's start value: on, unless COLON3R_FUSED_QK_NORM_ROPE says otherwise. The variable
+// reaches every process of a run (the services inherit it), so a kernel that misbehaves on some
+// GPU can be switched off without a rebuild; a value other than on/off/1/0 is refused at once.
+bool FusedQkNormRopeDefault() {
+  const char* env = std::getenv("COLON3R_FUSED_QK_NORM_ROPE");
+  if (env == nullptr || *env == '\0') return true;
+  const std::string value(env);
+  if (value == "1" || value == "on") return true;
+  if (value == "0" || value == "off") return false;
+  COLON3R_CHECK(false) << "COLON3R_FUSED_QK_NORM_ROPE=\"" << value
+                       << "\": expected on, off, 1 or 0";
+  return true;
+}
+
+// Read on first use (not at static initialisation, where a refusal could not be reported).
+std::atomic<bool>& FusedQkNormRopeSwitch() {
+  static std::atomic<bool> enabled{FusedQkNormRopeDefault()};
+  return enabled;
+}
 
 // Whether the fused kernel can stand in for q/k norm + RoPE on this qkv output [B,N,3*dim].
 bool FusedQkNormRopeApplies(const at::Tensor& projected, const LayerNorm& q_norm,
                             const LayerNorm& k_norm, const Rope2D& rope) {
 #ifdef COLON3R_WITH_CUDA
-  if (!fused_qk_norm_rope.load(std::memory_order_relaxed) || !projected.is_cuda() ||
+  if (!FusedQkNormRopeSwitch().load(std::memory_order_relaxed) || !projected.is_cuda() ||
       at::GradMode::is_enabled() || AutocastActive(at::kCUDA)) {
     return false;
   }
@@ -312,10 +332,10 @@ at::Tensor Rope2D::Apply(const at::Tensor& t) const {
 }
 
 void SetFusedQkNormRope(bool enabled) {
-  fused_qk_norm_rope.store(enabled, std::memory_order_relaxed);
+  FusedQkNormRopeSwitch().store(enabled, std::memory_order_relaxed);
 }
 
-bool FusedQkNormRopeEnabled() { return fused_qk_norm_rope.load(std::memory_order_relaxed); }
+bool FusedQkNormRopeEnabled() { return FusedQkNormRopeSwitch().load(std::memory_order_relaxed); }
 
 Attention::Attention(int64_t dim, int64_t num_heads, bool qk_norm, const at::TensorOptions& options,
                      LinearInit init)

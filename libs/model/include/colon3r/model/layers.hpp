@@ -189,7 +189,8 @@ class Rope2D {
 // Attention::Forward when it applies: a CUDA build, CUDA inputs, QK-norm and RoPE both on, no
 // autograd (GradMode off: inference, the teacher, the reference), no autocast, and one dtype
 // (float32, float16 or bfloat16) for the qkv output, the norms and the RoPE tables. On by
-// default; process-wide switch for A/B benchmarks and the GPU tests (thread-safe).
+// default, or as COLON3R_FUSED_QK_NORM_ROPE (on/off/1/0) says; process-wide switch for A/B
+// benchmarks and the GPU tests (thread-safe).
 void SetFusedQkNormRope(bool enabled);
 bool FusedQkNormRopeEnabled();
 
