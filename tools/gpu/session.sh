@@ -18,8 +18,19 @@ set -uo pipefail
 cd "$(dirname "$0")/../.."
 t0=$(date +%s)
 budget=${COLON3R_SESSION_S:-570}
-OUT=${OUT:-/tmp/colon3r-session}
-mkdir -p "$OUT"
+# The device brings back at most 8 files from $OUT, and the reply only the last 12,000 characters
+# of output: the steps write under a work folder, the whole output goes to $OUT/session.md as it
+# is printed, and on exit the work folder travels as one archive, $OUT/session.tgz (checkpoints and
+# files over 4 MiB left out).
+FINAL=${OUT:-/tmp/colon3r-session}
+OUT=$(mktemp -d /tmp/colon3r-session-work.XXXXXX)
+mkdir -p "$FINAL"
+exec > >(tee "$FINAL/session.md") 2>&1
+pack() {
+  find "$OUT" \( -name '*.safetensors' -o -size +4M \) -delete 2>/dev/null || true
+  tar czf "$FINAL/session.tgz" -C "$OUT" . 2>/dev/null || true
+}
+trap pack EXIT
 L=$PWD/.deps/root/usr/lib/x86_64-linux-gnu
 COLON3R_GPU_CTEST=0 COLON3R_GPU_TARGETS="${COLON3R_GPU_TARGETS:-colon3r colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper integration_test model_test}" \
   bash tools/gpu/build.sh > "$OUT/build.log" 2>&1 || { echo "gpu/session: build failed"; tail -40 "$OUT/build.log"; exit 1; }
@@ -69,6 +80,4 @@ for step in ${COLON3R_SESSION_STEPS:-gtest probe paper split profile ceiling upd
   fi
   cat "$OUT/$step/table.md"; tail -5 "$OUT/$step/stderr.log"
 done
-# services_probe keeps whole run folders: keep only logs and tables for the trip back.
-find "$OUT" -name '*.safetensors' -delete 2>/dev/null || true
 echo "gpu/session: total $(( $(date +%s) - t0 )) s"
