@@ -29,7 +29,7 @@ const std::vector<FlagSpec> kFlags = {
     {"frames", "frames per forward", false, false, "8"},
     {"size", "square frame size in pixels (multiple of 14)", false, false, "518"},
     {"precision", "f32, autocast, bf16 or bf16-heads", false, false, "bf16-heads"},
-    {"fused", "the fused q/k norm + RoPE kernel: on or off (default: as COLON3R_FUSED_QK_NORM_ROPE)",
+    {"fused", "the fused q/k norm + RoPE kernel: on or off (default: COLON3R_FUSED_QK_NORM_ROPE)",
      false, false, ""},
     {"parts", "all (every head but track) or aggregator", false, false, "all"},
     {"warmup", "untraced forwards first", false, false, "3"},
@@ -47,8 +47,8 @@ Status Run(const Flags& flags) {
   ASSIGN_OR_RETURN(const long long repeat, flags.GetIntAtLeast("repeat", 1));
   ASSIGN_OR_RETURN(const model::InferencePrecision precision,
                    model::ParseInferencePrecision(flags.Get("precision")));
-  const std::string fused =
-      flags.Get("fused").empty() ? (model::FusedQkNormRopeEnabled() ? "on" : "off") : flags.Get("fused");
+  std::string fused = flags.Get("fused");
+  if (fused.empty()) fused = model::FusedQkNormRopeEnabled() ? "on" : "off";
   const std::string parts = flags.Get("parts");
   if (fused != "on" && fused != "off") return InvalidArgumentError("--fused: expected on or off");
   if (parts != "all" && parts != "aggregator") {

@@ -20,6 +20,8 @@ BIN=${COLON3R_BUILD_DIR:-build-gpu}/bin/colon3r
 R=${OUT:-/tmp}
 D=/tmp/colon3r-bench
 ITERS=${COLON3R_BENCH_ITERS:-10}
+# The fused-kernel A/B: both, unless COLON3R_FUSED_QK_NORM_ROPE switched the kernel off.
+case "${COLON3R_FUSED_QK_NORM_ROPE:-on}" in off|0) FUSED=off ;; *) FUSED=on,off ;; esac
 mkdir -p "$D"
 for part in ${COLON3R_BENCH_PARTS:-predict split update reliability ceiling}; do
   case "$part" in
@@ -30,7 +32,7 @@ for part in ${COLON3R_BENCH_PARTS:-predict split update reliability ceiling}; do
       ;;
     split)
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \
-        --graph --fused "${COLON3R_BENCH_FUSED:-on,off}" --iters "$ITERS" --warmup 3 --json "$R/bench-fused.json" |
+        --graph --fused "$FUSED" --iters "$ITERS" --warmup 3 --json "$R/bench-fused.json" |
         tee "$R/bench-fused.md"
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \
         --graph --parts aggregator --iters "$ITERS" --warmup 3 --json "$R/bench-split.json" |

@@ -11,7 +11,7 @@
 #       trace of the 8-frame VGGT-1B forward (tools/bench/vggt_profile, built in this step, its
 #       build allowed to fail alone) summarised per kernel family (tools/gpu/trace_summary.py);
 #       any other = that part of tools/gpu/bench.sh. When the gtest step fails, the later steps
-#       run with the fused kernel off (COLON3R_FUSED_QK_NORM_ROPE=off, COLON3R_BENCH_FUSED=off)
+#       run with the fused kernel off (COLON3R_FUSED_QK_NORM_ROPE=off)
 #   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin);
 #       each step also has its own cap (gtest 90 s, probe 170 s, paper 240 s, others 200 s)
 set -uo pipefail
@@ -55,7 +55,7 @@ for step in ${COLON3R_SESSION_STEPS:-gtest probe paper split profile ceiling upd
     B=${COLON3R_BUILD_DIR:-build-gpu}
     {
       timeout -k 5 "$left" cmake --build "$B" --target vggt_profile > "$OUT/$step/build.log" 2>&1 &&
-        for f in $(echo "${COLON3R_BENCH_FUSED:-on,off}" | tr , " "); do
+        for f in $(case "${COLON3R_FUSED_QK_NORM_ROPE:-on}" in off|0) echo off ;; *) echo on off ;; esac); do
           timeout -k 5 "$left" "$B/bin/vggt_profile" --frames 8 --fused $f --out "/tmp/trace-$f.json" &&
             echo "### 8 frames, bf16-heads, fused q/k norm + RoPE $f" && echo &&
             python3 tools/gpu/trace_summary.py "/tmp/trace-$f.json" 2 --top 20 && echo
@@ -75,7 +75,7 @@ for step in ${COLON3R_SESSION_STEPS:-gtest probe paper split profile ceiling upd
   # The fused kernel failing its tests must not take the later measurements with it: they run
   # on the operator path (every process of a run inherits the switch).
   if [ "$step" = gtest ] && [ "$rc" != 0 ]; then
-    export COLON3R_FUSED_QK_NORM_ROPE=off COLON3R_BENCH_FUSED=off
+    export COLON3R_FUSED_QK_NORM_ROPE=off
     echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=off"
   fi
   cat "$OUT/$step/table.md"; tail -5 "$OUT/$step/stderr.log"
