@@ -15,7 +15,7 @@
 #   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin);
 #       each step also has its own cap (gtest 90 s, probe 170 s, paper 240 s, others 200 s)
 set -uo pipefail
-cd "$(dirname "$0")/../.."
+cd "$(dirname "$0")/../.." || exit 1
 t0=$(date +%s)
 budget=${COLON3R_SESSION_S:-570}
 # The device brings back at most 8 files from $OUT, and the reply only the last 12,000 characters

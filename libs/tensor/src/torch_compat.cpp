@@ -229,8 +229,14 @@ Status CudaGraph::Capture(const std::function<Status()>& body, int warmup) {
       c10::cuda::CUDAStreamGuard guard(stream);
       for (int i = 0; i < warmup; ++i) RETURN_IF_ERROR(body());
       stream.synchronize();
+#if COLON3R_TORCH_AT_LEAST(2, 0)
       // Thread-local capture mode: other threads of the process (DDS, logging) may call CUDA.
       impl_->graph.capture_begin({0, 0}, cudaStreamCaptureModeThreadLocal);
+#else
+      // LibTorch 1.13 captures in the global mode only: a CUDA call of another thread during
+      // the capture fails it (reported below as an error of the capture).
+      impl_->graph.capture_begin();
+#endif
       capturing = true;
       const Status status = body();
       impl_->graph.capture_end();
