@@ -142,7 +142,29 @@ if(NOT COLON3R_CUDA STREQUAL "OFF")
     message(FATAL_ERROR "COLON3R_CUDA=ON but LibTorch has CUDA=${_torch_cuda} and nvcc='${CMAKE_CUDA_COMPILER}'")
   endif()
 endif()
-if(COLON3R_WITH_CUDA)
+# A CPU build still compiles the CUDA code when it can (cmake/Colon3rCudaCheck.cmake says why):
+# nvcc found, LibTorch's headers with c10/cuda (Debian's), no sanitizer (nvcc takes no -fsanitize).
+option(COLON3R_CUDA_COMPILE_CHECK "Compile the CUDA code in a CPU build (objects not linked)" ON)
+set(COLON3R_CUDA_CHECK OFF)
+if(NOT COLON3R_WITH_CUDA AND COLON3R_CUDA_COMPILE_CHECK AND NOT COLON3R_CUDA STREQUAL "OFF"
+   AND CMAKE_CUDA_COMPILER AND NOT COLON3R_SANITIZE AND NOT COLON3R_FUZZ
+   AND EXISTS "${_torch_include}/c10/cuda/CUDAStream.h"
+   AND EXISTS "${_torch_include}/ATen/cuda/CUDAGraph.h")
+  find_package(CUDAToolkit QUIET)
+  set(COLON3R_CUDA_CHECK ${CUDAToolkit_FOUND})
+endif()
+if(COLON3R_CUDA_CHECK)
+  # Debian's libtorch-dev ships c10/cuda/CUDAMacros.h without the header its CMake build
+  # generates beside it (one macro: the c10_cuda library is shared); a shim supplies that line.
+  set(COLON3R_CUDA_CHECK_INCLUDES ${CUDAToolkit_INCLUDE_DIRS})
+  if(NOT EXISTS "${_torch_include}/c10/cuda/impl/cuda_cmake_macros.h")
+    set(_shim ${CMAKE_BINARY_DIR}/cuda-check-shim)
+    file(WRITE ${_shim}/c10/cuda/impl/cuda_cmake_macros.h
+         "#pragma once\n#define C10_CUDA_BUILD_SHARED_LIBS\n")
+    list(APPEND COLON3R_CUDA_CHECK_INCLUDES ${_shim})
+  endif()
+endif()
+if(COLON3R_WITH_CUDA OR COLON3R_CUDA_CHECK)
   if(NOT CMAKE_CUDA_ARCHITECTURES)
     set(CMAKE_CUDA_ARCHITECTURES 90)  # H100 / H200 (sm_90)
   endif()
