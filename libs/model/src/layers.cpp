@@ -142,7 +142,12 @@ void UniformFanIn(at::Tensor& t, int64_t fan_in, at::Generator& generator) {
 void ResetAllParameters(torch::nn::Module& root, uint64_t seed) {
   at::Generator generator = at::make_generator<at::CPUGeneratorImpl>(seed);
   c10::NoGradGuard no_grad;
-  for (const auto& module : root.modules(/*include_self=*/true)) {
+  // The root by reference, not through modules(include_self): that calls shared_from_this(),
+  // which throws for a module that is not held by a shared_ptr (one on the stack).
+  if (auto* initializable = dynamic_cast<Initializable*>(&root)) {
+    initializable->ResetParameters(generator);
+  }
+  for (const auto& module : root.modules(/*include_self=*/false)) {
     if (auto* initializable = dynamic_cast<Initializable*>(module.get())) {
       initializable->ResetParameters(generator);
     }
