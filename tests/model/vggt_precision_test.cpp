@@ -261,6 +261,42 @@ INSTANTIATE_TEST_SUITE_P(Shapes, FusedQkNormRopeTest,
                                            std::make_tuple(2, 50, 3, 32, false),
                                            std::make_tuple(1, 9, 1, 100, true)));
 
+// cuDNN's fused attention has bf16 / fp16 kernels only; under kCudnn a float32 call (VGGT's
+// camera trunk outside autocast, every call of a float32 model) takes memory-efficient attention
+// for that call, and the choice stays cuDNN for the next bf16 one.
+TEST(CudaAttention, CudnnBackendTakesBf16AndFloat32Calls) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const at::Device cuda(at::kCUDA);
+  at::Generator generator = at::detail::createCPUGenerator(77);
+  auto input = [&] { return at::randn({2, 4, 300, 64}, generator, at::kFloat).to(cuda); };
+  const at::Tensor q = input(), k = input(), v = input();
+  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kMath).ok());
+  const at::Tensor exact = ScaledDotProductAttention(q, k, v);
+  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kCudnn).ok());
+  for (int round = 0; round < 2; ++round) {
+    SCOPED_TRACE(round);
+    const at::Tensor f32 = ScaledDotProductAttention(q, k, v);
+    EXPECT_EQ(f32.scalar_type(), at::kFloat);
+    EXPECT_LE(MaxRelativeError(f32, exact), 1e-4);
+    const at::Tensor bf16 = ScaledDotProductAttention(q.to(at::kBFloat16), k.to(at::kBFloat16),
+                                                      v.to(at::kBFloat16));
+    EXPECT_LE(MeanRelativeError(bf16.to(at::kFloat), exact), 0.05);
+  }
+  // The whole model under kCudnn: the bf16 path within the bound of the other backends.
+  const std::shared_ptr<Vggt> model = SmallModel(cuda);
+  const at::Tensor images = RandomImages(4, 224, 224, cuda);
+  c10::NoGradGuard no_grad;
+  VggtForwardOptions options;
+  auto reference = model->Forward(images, options);
+  ASSERT_TRUE(reference.ok()) << reference.status().message();
+  ASSERT_TRUE(model->SetInferencePrecision(InferencePrecision::kBf16Heads, &options).ok());
+  auto fast = model->Forward(images, options);
+  ASSERT_TRUE(fast.ok()) << fast.status().message();
+  EXPECT_LE(MeanRelativeError(fast->depth, reference->depth), 0.05);
+  EXPECT_LE(MaxRelativeError(fast->pose_enc, reference->pose_enc), 0.05);
+  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAll).ok());
+}
+
 INSTANTIATE_TEST_SUITE_P(Shapes, CudaPrecision,
                          ::testing::Values(std::make_tuple(1, 224, 224),
                                            std::make_tuple(4, 224, 294),

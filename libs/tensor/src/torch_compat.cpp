@@ -13,6 +13,7 @@
 #include <cuda_runtime_api.h>
 #endif
 
+#include <atomic>
 #include <mutex>
 #include <utility>
 
@@ -33,8 +34,28 @@ void ManualSeedCpu(uint64_t seed) {
 
 bool CudaAvailable() { return at::hasCUDA(); }
 
+#if COLON3R_TORCH_AT_LEAST(2, 0)
+namespace {
+// The backend SetAttentionBackend chose last (process-wide, as LibTorch's own SDP flags).
+std::atomic<AttentionBackend> g_attention_backend{AttentionBackend::kAll};
+std::mutex g_attention_mutex;
+}  // namespace
+#endif
+
 at::Tensor ScaledDotProductAttention(const at::Tensor& q, const at::Tensor& k,
                                      const at::Tensor& v) {
+#if COLON3R_TORCH_AT_LEAST(2, 3)
+  // cuDNN has no float32 kernel, and VGGT runs float32 attention where the official model does
+  // (the camera head's trunk outside autocast): under kCudnn such a call takes memory-efficient
+  // attention, switched on for this call only.
+  if (q.scalar_type() == at::kFloat && g_attention_backend.load() == AttentionBackend::kCudnn) {
+    std::lock_guard<std::mutex> lock(g_attention_mutex);
+    at::globalContext().setSDPUseMemEfficient(true);
+    at::Tensor out = at::scaled_dot_product_attention(q, k, v);
+    at::globalContext().setSDPUseMemEfficient(false);
+    return out;
+  }
+#endif
 #if COLON3R_TORCH_AT_LEAST(2, 0)
   return at::scaled_dot_product_attention(q, k, v);
 #else
@@ -68,6 +89,7 @@ Result<AttentionBackend> ParseAttentionBackend(const std::string& name) {
 
 Status SetAttentionBackend(AttentionBackend backend) {
 #if COLON3R_TORCH_AT_LEAST(2, 0)
+  std::lock_guard<std::mutex> lock(g_attention_mutex);
   const bool flash = backend == AttentionBackend::kAll || backend == AttentionBackend::kFlash ||
                      backend == AttentionBackend::kFlashOrEfficient;
   const bool efficient = backend == AttentionBackend::kAll ||
@@ -92,6 +114,7 @@ Status SetAttentionBackend(AttentionBackend backend) {
                               TorchVersionString() + ")");
   }
 #endif
+  g_attention_backend.store(backend);
   return OkStatus();
 #else
   if (backend == AttentionBackend::kAll || backend == AttentionBackend::kMath) return OkStatus();

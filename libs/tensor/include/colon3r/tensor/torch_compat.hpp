@@ -40,7 +40,8 @@ at::Tensor ScaledDotProductAttention(const at::Tensor& q, const at::Tensor& k,
 //   kEfficient  memory-efficient attention only;
 //   kMath       the reference math kernel only (exact softmax; any dtype, CPU and CUDA);
 //   kFlashOrEfficient  flash where it applies, else memory-efficient (no silent math fallback);
-//   kCudnn      cuDNN's fused attention only (LibTorch >= 2.3; bf16 / fp16 on sm80+).
+//   kCudnn      cuDNN's fused attention (LibTorch >= 2.3; bf16 / fp16 on sm80+); a float32 call,
+//               which cuDNN has no kernel for, takes memory-efficient attention.
 // On 1.13 only the plain formula exists: kMath and kAll are accepted, the others return
 // Unimplemented.
 enum class AttentionBackend { kAll, kFlash, kEfficient, kMath, kFlashOrEfficient, kCudnn };
