@@ -6,8 +6,10 @@
 #            checked against the float32 forward of the same random weights;
 #   update   one stage-2 update (Colon3R mode: teacher, reliability, 3 source + 1 target
 #            microbatch of 8 frames, gate) with the `small` preset at 224 px and with VGGT-1B at
-#            518 px (LoRA r16 on the last 12 global blocks), random Theta_0; VGGT-1B once more with
-#            run.activation_checkpointing (the student card's peak memory);
+#            518 px (LoRA r16 on the last 12 global blocks), random Theta_0, each in float32 and
+#            in bf16 autocast (run.precision); VGGT-1B's bf16 once more with
+#            run.activation_checkpointing (the student card's peak memory); COLON3R_BENCH_UPDATES
+#            picks variants (default: small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt);
 #   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
 #            RoPE kernel on and off (its gain, and its error against float32), then the
 #            aggregator alone (no head): the heads are the difference;
@@ -57,10 +59,12 @@ for part in ${COLON3R_BENCH_PARTS:-predict split update reliability ceiling}; do
         [ -d "$D/data/$1" ] || "$BIN" simulate --domain "$1" --format "$2" --frames 24 \
           --seed "$3" --size 518x392 --out "$D/data/$1" >/dev/null
       done
-      # vggt_1b twice: activations kept, then recomputed (run.activation_checkpointing).
-      for variant in small vggt_1b vggt_1b-ckpt; do
-        preset=${variant%-ckpt}
-        ckpt=false; [ "$variant" != "$preset" ] && ckpt=true
+      # Each preset in float32 and under bf16 autocast (run.precision), vggt_1b's bf16 update once
+      # more with its activations recomputed (run.activation_checkpointing: the student card).
+      for variant in ${COLON3R_BENCH_UPDATES:-small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt}; do
+        preset=${variant%%-*}
+        ckpt=false; case "$variant" in *-ckpt*) ckpt=true ;; esac
+        precision=f32; case "$variant" in *-bf16*) precision=bf16 ;; esac
         size=224; blocks=4; updates=$ITERS
         if [ "$preset" = vggt_1b ]; then size=518; blocks=12; updates=$(( ITERS < 5 ? ITERS : 5 )); fi
         cat > "$D/$variant.pbtxt" <<CFG
@@ -77,9 +81,9 @@ data {
   source { format: "simcol3d" root: "$D/data/synthetic" stride: 4 }
   target { format: "video" root: "$D/data/invivo" stride: 4 }
 }
-run { dir: "$D/run-$variant" device: "cuda" activation_checkpointing: $ckpt }
+run { dir: "$D/run-$variant" device: "cuda" precision: "$precision" activation_checkpointing: $ckpt }
 CFG
-        echo "### $variant (activation checkpointing $ckpt)"
+        echo "### $variant (run.precision $precision, activation checkpointing $ckpt)"
         "$BIN" bench-update --config "$D/$variant.pbtxt" --random-theta0 --updates "$updates" \
           --warmup 2 --json "$R/bench-update-$variant.json" | tee "$R/bench-update-$variant.md"
       done

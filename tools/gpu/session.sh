@@ -3,15 +3,18 @@
 # binaries the probes need (tools/gpu/build.sh, no ctest), then runs each step in turn with the
 # time that is left (a step that overruns is killed, the next one still runs), so one call always
 # brings back what it could measure. Logs and tables land under $OUT/<step>.
-#   COLON3R_SESSION_STEPS  steps in order (default: "gtest probe paper split profile ceiling update
-#       reliability"): gtest = the GPU tests of model_test named by COLON3R_SESSION_GTEST (default
-#       *Fused*: the fused kernel against the operator path; *Cuda*:*Fused* adds the bf16 paths
-#       and graph replay); probe = tools/gpu/services_probe.sh; paper = the GPU test
+#   COLON3R_SESSION_STEPS  steps in order (default: "gtest predict update reliability", what the
+#       2026-12-23 calls left: the cuDNN attention path, the bf16 update, the reliability on an
+#       H100): gtest = the GPU tests of model_test named by COLON3R_SESSION_GTEST (default
+#       *Cuda*:*Fused*: bf16 paths, graph replay, cuDNN attention, the fused kernel against the
+#       operator path); probe = tools/gpu/services_probe.sh; paper = the GPU test
 #       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); profile = a Kineto
 #       trace of the 8-frame VGGT-1B forward (tools/bench/vggt_profile, built in this step, its
 #       build allowed to fail alone) summarised per kernel family (tools/gpu/trace_summary.py);
-#       any other = that part of tools/gpu/bench.sh. When the gtest step fails, the later steps
-#       run with the fused kernel off (COLON3R_FUSED_QK_NORM_ROPE=off)
+#       any other = that part of tools/gpu/bench.sh (predict, split, update, reliability,
+#       ceiling). Only the binaries the steps need are built (the services for probe,
+#       integration_test for paper). When the gtest step fails, the later steps run with the
+#       fused kernel off (COLON3R_FUSED_QK_NORM_ROPE=off)
 #   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin);
 #       each step also has its own cap (gtest 90 s, probe 170 s, paper 240 s, others 200 s)
 set -uo pipefail
@@ -32,12 +35,19 @@ pack() {
 }
 trap pack EXIT
 L=$PWD/.deps/root/usr/lib/x86_64-linux-gnu
-COLON3R_GPU_CTEST=0 COLON3R_GPU_TARGETS="${COLON3R_GPU_TARGETS:-colon3r colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper integration_test model_test}" \
+STEPS=${COLON3R_SESSION_STEPS:-gtest predict update reliability}
+# Only what the steps run is built (the whole tree took 378 s of a 600 s call on an H100 host).
+targets="colon3r model_test"
+case " $STEPS " in *" probe "*)
+  targets="$targets colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper" ;;
+esac
+case " $STEPS " in *" paper "*) targets="$targets integration_test" ;; esac
+COLON3R_GPU_CTEST=0 COLON3R_GPU_TARGETS="${COLON3R_GPU_TARGETS:-$targets}" \
   bash tools/gpu/build.sh > "$OUT/build.log" 2>&1 || { echo "gpu/session: build failed"; tail -40 "$OUT/build.log"; exit 1; }
 tail -1 "$OUT/build.log"
 export LD_LIBRARY_PATH=$L:$L/blas:$L/lapack:$PWD/.deps/protobuf/usr/lib/x86_64-linux-gnu${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}
 export PATH=$PWD/.deps/root/usr/bin:$PATH
-for step in ${COLON3R_SESSION_STEPS:-gtest probe paper split profile ceiling update reliability}; do
+for step in $STEPS; do
   left=$(( budget - ($(date +%s) - t0) ))
   if [ "$left" -lt 20 ]; then echo "gpu/session: $step not run (no time left)"; continue; fi
   # Each step's cap, so that a slow one leaves the later ones their turn.
@@ -49,7 +59,7 @@ for step in ${COLON3R_SESSION_STEPS:-gtest probe paper split profile ceiling upd
   s=$(date +%s)
   if [ "$step" = gtest ]; then
     B=${COLON3R_BUILD_DIR:-build-gpu}/tests
-    timeout -k 5 "$left" "$B/model_test" --gtest_filter="${COLON3R_SESSION_GTEST:-*Fused*}" \
+    timeout -k 5 "$left" "$B/model_test" --gtest_filter="${COLON3R_SESSION_GTEST:-*Cuda*:*Fused*}" \
       --gtest_brief=1 > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
   elif [ "$step" = profile ]; then
     B=${COLON3R_BUILD_DIR:-build-gpu}
