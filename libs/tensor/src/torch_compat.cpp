@@ -50,10 +50,14 @@ at::Tensor ScaledDotProductAttention(const at::Tensor& q, const at::Tensor& k,
   // attention, switched on for this call only.
   if (q.scalar_type() == at::kFloat && g_attention_backend.load() == AttentionBackend::kCudnn) {
     std::lock_guard<std::mutex> lock(g_attention_mutex);
-    at::globalContext().setSDPUseMemEfficient(true);
-    at::Tensor out = at::scaled_dot_product_attention(q, k, v);
-    at::globalContext().setSDPUseMemEfficient(false);
-    return out;
+    // Off again on every exit, a throwing call included: kCudnn must stay cuDNN-only for bf16.
+    struct EfficientForThisCall {
+      EfficientForThisCall() { at::globalContext().setSDPUseMemEfficient(true); }
+      ~EfficientForThisCall() { at::globalContext().setSDPUseMemEfficient(false); }
+      EfficientForThisCall(const EfficientForThisCall&) = delete;
+      EfficientForThisCall& operator=(const EfficientForThisCall&) = delete;
+    } efficient;
+    return at::scaled_dot_product_attention(q, k, v);
   }
 #endif
 #if COLON3R_TORCH_AT_LEAST(2, 0)
