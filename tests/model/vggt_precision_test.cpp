@@ -297,6 +297,115 @@ TEST(CudaAttention, CudnnBackendTakesBf16AndFloat32Calls) {
   ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAll).ok());
 }
 
+// kAuto is accepted by every LibTorch (1.13: the plain formula) and on the CPU computes what the
+// reference kernel does; "auto" names it.
+TEST(AttentionBackendAuto, ParsesAndMatchesTheMathKernelOnTheCpu) {
+  auto parsed = ParseAttentionBackend("auto");
+  ASSERT_TRUE(parsed.ok()) << parsed.status().message();
+  EXPECT_EQ(*parsed, AttentionBackend::kAuto);
+  EXPECT_STREQ(AttentionBackendName(AttentionBackend::kAuto), "auto");
+  const auto bad = ParseAttentionBackend("fastest");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("cudnn or auto"), std::string::npos);
+  at::Generator generator = at::detail::createCPUGenerator(78);
+  auto input = [&] { return at::randn({2, 3, 50, 32}, generator, at::kFloat); };
+  const at::Tensor q = input(), k = input(), v = input();
+  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kMath).ok());
+  const at::Tensor exact = ScaledDotProductAttention(q, k, v);
+  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAuto).ok());
+  EXPECT_LE(MaxRelativeError(ScaledDotProductAttention(q, k, v), exact), 1e-5);
+  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAll).ok());
+}
+
+// kAuto on the GPU: float32 and bf16 calls interleaved (the flags follow each call's dtype, and a
+// switch to another backend and back re-applies them), then the whole bf16-heads model, eager and
+// graph-replayed, within the bound of the other backends.
+TEST(CudaAttention, AutoBackendFollowsEachCallsDtype) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const at::Device cuda(at::kCUDA);
+  at::Generator generator = at::detail::createCPUGenerator(79);
+  auto input = [&] { return at::randn({2, 4, 300, 64}, generator, at::kFloat).to(cuda); };
+  const at::Tensor q = input(), k = input(), v = input();
+  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kMath).ok());
+  const at::Tensor exact = ScaledDotProductAttention(q, k, v);
+  for (int round = 0; round < 2; ++round) {
+    SCOPED_TRACE(round);
+    ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAuto).ok());
+    const at::Tensor bf16 = ScaledDotProductAttention(q.to(at::kBFloat16), k.to(at::kBFloat16),
+                                                      v.to(at::kBFloat16));
+    EXPECT_LE(MeanRelativeError(bf16.to(at::kFloat), exact), 0.05);
+    const at::Tensor f32 = ScaledDotProductAttention(q, k, v);
+    EXPECT_EQ(f32.scalar_type(), at::kFloat);
+    EXPECT_LE(MaxRelativeError(f32, exact), 1e-4);
+    ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kMath).ok());
+    EXPECT_LE(MaxRelativeError(ScaledDotProductAttention(q, k, v), exact), 1e-6);
+  }
+  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAuto).ok());
+  const std::shared_ptr<Vggt> model = SmallModel(cuda);
+  const at::Tensor images = RandomImages(4, 224, 224, cuda);
+  c10::NoGradGuard no_grad;
+  VggtForwardOptions options;
+  auto reference = model->Forward(images, options);
+  ASSERT_TRUE(reference.ok()) << reference.status().message();
+  ASSERT_TRUE(model->SetInferencePrecision(InferencePrecision::kBf16Heads, &options).ok());
+  auto fast = model->Forward(images, options);
+  ASSERT_TRUE(fast.ok()) << fast.status().message();
+  EXPECT_LE(MeanRelativeError(fast->depth, reference->depth), 0.05);
+  EXPECT_LE(MaxRelativeError(fast->pose_enc, reference->pose_enc), 0.05);
+  auto graph = VggtGraph::Capture(model, {1, 4, 3, 224, 224}, options);
+  ASSERT_TRUE(graph.ok()) << graph.status().message();
+  auto replayed = (*graph)->Run(images);
+  ASSERT_TRUE(replayed.ok()) << replayed.status().message();
+  EXPECT_LE(MaxRelativeError(replayed->depth, fast->depth), 1e-5);
+  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAll).ok());
+}
+
+// The three heads on three streams compute what they compute one after the other (the same
+// kernels on the same inputs), eager and inside a captured graph; the switch starts as
+// COLON3R_CONCURRENT_HEADS says.
+TEST(CudaHeads, ConcurrentHeadsEqualTheSerialOrder) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const at::Device cuda(at::kCUDA);
+  const bool before = ConcurrentHeadsEnabled();
+  const std::shared_ptr<Vggt> model = SmallModel(cuda);
+  c10::NoGradGuard no_grad;
+  VggtForwardOptions options;
+  ASSERT_TRUE(model->SetInferencePrecision(InferencePrecision::kBf16Heads, &options).ok());
+  for (const int64_t frames : {1, 5}) {
+    SCOPED_TRACE(frames);
+    const at::Tensor images = RandomImages(frames, 224, 280, cuda);
+    SetConcurrentHeads(false);
+    auto serial = model->Forward(images, options);
+    ASSERT_TRUE(serial.ok()) << serial.status().message();
+    SetConcurrentHeads(true);
+    auto concurrent = model->Forward(images, options);
+    ASSERT_TRUE(concurrent.ok()) << concurrent.status().message();
+    EXPECT_LE(MaxRelativeError(concurrent->depth, serial->depth), 1e-6);
+    EXPECT_LE(MaxRelativeError(concurrent->depth_conf, serial->depth_conf), 1e-6);
+    EXPECT_LE(MaxRelativeError(concurrent->world_points, serial->world_points), 1e-6);
+    EXPECT_LE(MaxRelativeError(concurrent->pose_enc, serial->pose_enc), 1e-6);
+    auto graph = VggtGraph::Capture(model, {1, frames, 3, 224, 280}, options);
+    ASSERT_TRUE(graph.ok()) << graph.status().message();
+    auto replayed = (*graph)->Run(images);
+    ASSERT_TRUE(replayed.ok()) << replayed.status().message();
+    EXPECT_LE(MaxRelativeError(replayed->depth, serial->depth), 1e-5);
+    EXPECT_LE(MaxRelativeError(replayed->world_points, serial->world_points), 1e-5);
+    EXPECT_LE(MaxRelativeError(replayed->pose_enc, serial->pose_enc), 1e-5);
+  }
+  SetConcurrentHeads(before);
+}
+
+TEST(ConcurrentHeadsSwitchDeathTest, StartsAsTheEnvironmentSays) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  auto starts = [](const char* value) {
+    setenv("COLON3R_CONCURRENT_HEADS", value, 1);
+    std::exit(ConcurrentHeadsEnabled() ? 1 : 2);
+  };
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
+  EXPECT_DEATH(starts("maybe"), "COLON3R_CONCURRENT_HEADS=\"maybe\": expected on, off, 1 or 0");
+}
+
 INSTANTIATE_TEST_SUITE_P(Shapes, CudaPrecision,
                          ::testing::Values(std::make_tuple(1, 224, 224),
                                            std::make_tuple(4, 224, 294),

@@ -59,7 +59,7 @@ Status Run(const Flags& flags) {
                                 std::to_string(config.patch_size));
   }
   model::SetFusedQkNormRope(fused == "on");
-  RETURN_IF_ERROR(SetAttentionBackend(AttentionBackend::kFlashOrEfficient));
+  RETURN_IF_ERROR(SetAttentionBackend(AttentionBackend::kAuto));
   ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> vggt, model::CreateVggt(config, 0));
   vggt->eval();
   vggt->to(at::Device(at::kCUDA));

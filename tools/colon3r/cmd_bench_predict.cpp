@@ -142,8 +142,8 @@ struct Plan {
   model::VggtConfig config;
   std::vector<int64_t> frames;
   std::vector<InferencePrecision> precisions;
-  // Fused attention on CUDA (by default flash for bf16 where it applies, else memory-efficient;
-  // never the silent math fallback); the reference kernel on the CPU.
+  // Fused attention on CUDA (by default kAuto: cuDNN for bf16 on sm90+, flash elsewhere,
+  // memory-efficient for float32; never the silent math fallback); the reference kernel on the CPU.
   std::vector<AttentionBackend> backends;
   // The fused q/k norm + RoPE kernel on / off (model::SetFusedQkNormRope), for the A/B.
   std::vector<bool> fused;
@@ -353,8 +353,10 @@ Command BenchPredictCommand() {
             "comma-separated: f32, autocast (official: bf16 autocast, heads f32), bf16 (bf16 "
             "aggregator weights), bf16-heads (DPT heads bf16 too)",
             false, false, "autocast,bf16,bf16-heads"},
-           {"attention", "comma-separated SDPA backends (CUDA): flash_or_efficient, cudnn, ...",
-            false, false, "flash_or_efficient"},
+           {"attention",
+            "comma-separated SDPA backends (CUDA): auto (chosen per call, the fastest measured), "
+            "flash_or_efficient, cudnn, ...",
+            false, false, "auto"},
            {"fused",
             "the fused q/k norm + RoPE kernel (CUDA, bf16 / f32 without autocast): on, off or "
             "on,off (both, for the A/B); default: as COLON3R_FUSED_QK_NORM_ROPE says (on)",

@@ -28,6 +28,7 @@
 #include "colon3r/idl/colon3r_config.pb.h"
 #include "colon3r/model/checkpoint.hpp"
 #include "colon3r/model/parameter_groups.hpp"
+#include "colon3r/tensor/op_census.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #include "colon3r/training/gate.hpp"
 #include "bench_util.hpp"
@@ -99,17 +100,32 @@ Result<std::unique_ptr<Bench>> SetUp(const Flags& flags, config::Colon3rConfig& 
   return b;
 }
 
-// The milliseconds of each phase over the timed updates.
+// The phases of an update, in the order of the tables.
+const char* const kPhaseNames[] = {"teacher prediction", "teacher reliability", "student step",
+                                   "gate + EMA"};
+
+// The milliseconds of each phase over the timed updates; the operator census of one more update.
 struct Phases {
   std::vector<double> predict, score, step, gate, total;
   int64_t step_peak = 0, usable_maps = 0;
+  std::vector<OpCounts> census;  // per phase (kPhaseNames), empty until the census update ran
 };
 
 // Update k, each phase timed (the device synchronised between phases); `timed` adds it to
-// `phases`.
-Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases) {
+// `phases`. With `census`, the operators of each phase are counted instead (OpCensus; its
+// callbacks cost time, so that update is not timed).
+Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases, bool census = false) {
   const adaptation::AdaptationRun& run = b.run;
   CudaSynchronize();
+  std::unique_ptr<OpCensus> counting;
+  OpCounts last;
+  auto phase_done = [&] {
+    if (!counting) return;
+    const OpCounts now = counting->counts();
+    phases.census.push_back(now - last);
+    last = now;
+  };
+  if (census) counting = std::make_unique<OpCensus>();
   const auto t0 = Clock::now();
   adaptation::StudentInputs in;
   in.update = k;
@@ -127,16 +143,22 @@ Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases) {
                                                 in.target_index, state.version(),
                                                 state.weights_update(), run.forward));
     predict = MsSince(t);
+    phase_done();
     t = Clock::now();
     ASSIGN_OR_RETURN(map, adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
                                                    run.reliability, run.device));
     score = MsSince(t);
+    phase_done();
     in.reliability = &map;
+  } else {
+    phase_done();
+    phase_done();
   }
   CudaResetPeakMemory();
   auto t = Clock::now();
   ASSIGN_OR_RETURN(const adaptation::GateStats stats, b.student->Step(in));
   const double step = MsSince(t);
+  phase_done();
   phases.step_peak = std::max(phases.step_peak, CudaPeakAllocatedBytes());  // warm-up too
   t = Clock::now();
   if (run.traits.target) {
@@ -144,6 +166,7 @@ Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases) {
     RETURN_IF_ERROR(b.teacher.state.Apply(decision, b.student->trainable()));
   }
   const double gate_time = MsSince(t);
+  phase_done();
   const double all = MsSince(t0);
   GetLogger("bench")->info("update={} total_ms={:.1f} step_ms={:.1f} loss={:.5f}", k, all, step,
                            stats.loss);
@@ -202,6 +225,36 @@ Status Report(const Flags& flags, const config::Colon3rConfig& config, const Ben
                 "usable: the step then skips them and is faster)\n",
                 static_cast<long long>(phases.usable_maps), updates);
   }
+  if (phases.census.size() == 4) {
+    // Eager LibTorch pays a host cost per operator: ops x the cost of one small op on this host
+    // is the floor of the host's time (the device's is the bytes over its bandwidth).
+    const double op_us = run.device.is_cuda() ? EagerOpHostMicros() : -1.0;
+    char cost[32] = "n/a (CPU)";
+    if (op_us > 0) std::snprintf(cost, sizeof(cost), "%.1f us", op_us);
+    std::printf("\noperator census of one more update (OpCensus; one small eager CUDA op costs "
+                "%s on this host):\n\n| phase | ATen ops | device reads | autograd nodes | "
+                "input MB | host floor ms |\n|---|---|---|---|---|---|\n",
+                cost);
+    for (size_t i = 0; i < 4; ++i) {
+      const OpCounts& c = phases.census[i];
+      const std::string floor =
+          op_us > 0 ? std::to_string(static_cast<int64_t>(c.top_level * op_us / 1000.0 + 0.5))
+                    : "-";
+      std::printf("| %s | %lld | %lld | %lld | %.1f | %s |\n", kPhaseNames[i],
+                  static_cast<long long>(c.top_level), static_cast<long long>(c.syncs),
+                  static_cast<long long>(c.backward_nodes), c.input_bytes / 1e6, floor.c_str());
+      nlohmann::json& e = j["census"][kPhaseNames[i]];
+      e = {{"ops", c.top_level}, {"ops_nested", c.all}, {"device_reads", c.syncs},
+           {"autograd_nodes", c.backward_nodes}, {"input_mb", c.input_bytes / 1e6}};
+      for (const auto& [name, count] : c.Top(12)) e["top"][name] = count;
+    }
+    std::printf("\nthe student step's most frequent operators:");
+    for (const auto& [name, count] : phases.census[2].Top(8)) {
+      std::printf(" %s %lld,", name.c_str(), static_cast<long long>(count));
+    }
+    std::printf("\n");
+    j["eager_op_host_us"] = op_us;
+  }
   j["usable_teacher_maps"] = phases.usable_maps;
   j["updates_per_s"] = rate;
   j["student_resident_gib"] = b.student_bytes / gib;
@@ -220,7 +273,8 @@ Status RunBenchUpdate(const Flags& flags) {
   ASSIGN_OR_RETURN(const long long updates, flags.GetIntAtLeast("updates", 1));
   ASSIGN_OR_RETURN(const long long warmup, flags.GetIntAtLeast("warmup", 0));
   const int64_t total = warmup + updates;
-  ASSIGN_OR_RETURN(std::unique_ptr<Bench> bench, SetUp(flags, config, total));
+  // One more update after the timed ones, for the operator census.
+  ASSIGN_OR_RETURN(std::unique_ptr<Bench> bench, SetUp(flags, config, total + 1));
   const adaptation::AdaptationRun& run = bench->run;
   GetLogger("bench")->info(
       "bench-update mode={} init={} device={} source_windows={} target_windows={} M_s={} "
@@ -231,6 +285,7 @@ Status RunBenchUpdate(const Flags& flags) {
   const auto t_all = Clock::now();
   for (int64_t k = 1; k <= total; ++k) RETURN_IF_ERROR(TimeUpdate(*bench, k, k > warmup, phases));
   const double seconds = std::chrono::duration<double>(Clock::now() - t_all).count();
+  RETURN_IF_ERROR(TimeUpdate(*bench, total + 1, /*timed=*/false, phases, /*census=*/true));
   return Report(flags, config, *bench, phases, updates, warmup, seconds);
 }
 

@@ -82,10 +82,10 @@ Status RunPredict(const Flags& flags) {
   }
   const std::string images_path = flags.Get("images");
   ASSIGN_OR_RETURN(const at::Tensor images, ReadImages(flags));
-  // The attention kernel is chosen explicitly: flash / memory-efficient for bf16, the exact math
-  // kernel otherwise (parity with the official float32 / float64 numbers).
-  RETURN_IF_ERROR(SetAttentionBackend(dtypes.second ? AttentionBackend::kFlashOrEfficient
-                                                    : AttentionBackend::kMath));
+  // The attention kernel is chosen explicitly: per call the fastest fused one for bf16 (kAuto),
+  // the exact math kernel otherwise (parity with the official float32 / float64 numbers).
+  RETURN_IF_ERROR(
+      SetAttentionBackend(dtypes.second ? AttentionBackend::kAuto : AttentionBackend::kMath));
   ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> vggt, model::LoadVggt(flags.Get("weights"), dtype));
   vggt->eval();
   if (device_name == "cuda") vggt->to(at::Device(at::kCUDA));

@@ -33,6 +33,7 @@
 #include "colon3r/reliability/options.hpp"
 #include "colon3r/reliability/reliability.hpp"
 #include "colon3r/report/reliability_report.hpp"
+#include "colon3r/tensor/op_census.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #include "bench_util.hpp"
 #include "commands.hpp"
@@ -127,7 +128,7 @@ Result<std::vector<double>> TimeRuns(const Compute& compute, int64_t repeat,
 }
 
 Status ReportTimes(const Flags& flags, const data::WindowTensors& window, const at::Device& device,
-                   const std::vector<double>& ms) {
+                   const std::vector<double>& ms, const OpCounts& census) {
   const double median = Percentile(ms, 0.5), p90 = Percentile(ms, 0.9);
   const int64_t pairs = window.frames() * (window.frames() - 1);
   std::printf("| device | frames | size | pairs | runs | median ms | p90 ms |\n");
@@ -136,11 +137,32 @@ Status ReportTimes(const Flags& flags, const data::WindowTensors& window, const 
               static_cast<long long>(window.frames()), static_cast<long long>(window.width()),
               static_cast<long long>(window.height()), static_cast<long long>(pairs), ms.size(),
               median, p90);
+  // The operators of one more run: eager LibTorch pays a host cost per operator, and the device
+  // reads at least the inputs' bytes (the floors of the two sides).
+  const double op_us = device.is_cuda() ? EagerOpHostMicros() : -1.0;
+  char cost[32] = "n/a", floor[32] = "-";
+  if (op_us > 0) {
+    std::snprintf(cost, sizeof(cost), "%.1f", op_us);
+    std::snprintf(floor, sizeof(floor), "%.1f", census.top_level * op_us / 1000.0);
+  }
+  std::printf("\n| census | ATen ops | device reads | input MB | host floor ms (%s us / op) |\n",
+              cost);
+  std::printf("|---|---|---|---|---|\n| %s | %lld | %lld | %.1f | %s |\n", device.str().c_str(),
+              static_cast<long long>(census.top_level), static_cast<long long>(census.syncs),
+              census.input_bytes / 1e6, floor);
+  std::printf("most frequent:");
+  for (const auto& [name, count] : census.Top(8)) {
+    std::printf(" %s %lld,", name.c_str(), static_cast<long long>(count));
+  }
+  std::printf("\n");
   if (!flags.Has("json")) return OkStatus();
-  const nlohmann::json j = {{"device", device.str()}, {"frames", window.frames()},
-                            {"width", window.width()}, {"height", window.height()},
-                            {"pairs", pairs},         {"runs_ms", ms},
-                            {"median_ms", median},     {"p90_ms", p90}};
+  nlohmann::json j = {{"device", device.str()}, {"frames", window.frames()},
+                      {"width", window.width()}, {"height", window.height()},
+                      {"pairs", pairs},         {"runs_ms", ms},
+                      {"median_ms", median},     {"p90_ms", p90}};
+  j["census"] = {{"ops", census.top_level}, {"device_reads", census.syncs},
+                 {"input_mb", census.input_bytes / 1e6}, {"eager_op_host_us", op_us}};
+  for (const auto& [name, count] : census.Top(12)) j["census"]["top"][name] = count;
   return WriteFileAtomically(flags.Get("json"), j.dump(2) + "\n").WithContext("--json");
 }
 
@@ -291,7 +313,14 @@ Status RunReliability(const Flags& flags) {
   ASSIGN_OR_RETURN(const reliability::Reliability rel, compute());
   if (repeat > 0) {
     ASSIGN_OR_RETURN(const std::vector<double> ms, TimeRuns(compute, repeat, device));
-    RETURN_IF_ERROR(ReportTimes(flags, window, device, ms));
+    OpCounts census;
+    {
+      OpCensus counting;  // one more run, untimed: the callbacks cost time
+      auto counted = compute();
+      if (!counted.ok()) return counted.status();
+      census = counting.counts();
+    }
+    RETURN_IF_ERROR(ReportTimes(flags, window, device, ms, census));
   }
 
   report::ReliabilityReportOptions report_options;

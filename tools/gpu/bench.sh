@@ -10,12 +10,16 @@
 #            in bf16 autocast (run.precision); VGGT-1B's bf16 once more with
 #            run.activation_checkpointing (the student card's peak memory); COLON3R_BENCH_UPDATES
 #            picks variants (default: small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt);
+#   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the three
+#            heads one after the other (COLON3R_CONCURRENT_HEADS=off): predict's rows have them
+#            on three streams, the difference is their gain;
 #   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
 #            RoPE kernel on and off (its gain, and its error against float32), then the
 #            aggregator alone (no head): the heads are the difference;
 #   reliability  METHOD.md §5 reliability of one 8-frame 518 x 518 window (56 pairs), CUDA and CPU;
 #   ceiling  tools/gpu/block_ceiling.py: one VGGT block's operators in PyTorch at the same shapes.
-# COLON3R_BENCH_PARTS="predict update" selects parts (default: all); COLON3R_BENCH_ITERS the timed runs.
+# COLON3R_BENCH_PARTS="predict update" selects parts (default: all); COLON3R_BENCH_ITERS the timed runs;
+# COLON3R_BENCH_PRECISIONS / COLON3R_BENCH_ATTENTION narrow predict's matrix (a call's time is short).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BIN=${COLON3R_BUILD_DIR:-build-gpu}/bin/colon3r
@@ -25,12 +29,18 @@ ITERS=${COLON3R_BENCH_ITERS:-10}
 # The fused-kernel A/B: both, unless COLON3R_FUSED_QK_NORM_ROPE switched the kernel off.
 case "${COLON3R_FUSED_QK_NORM_ROPE:-on}" in off|0) FUSED=off ;; *) FUSED=on,off ;; esac
 mkdir -p "$D"
-for part in ${COLON3R_BENCH_PARTS:-predict split update reliability ceiling}; do
+for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceiling}; do
   case "$part" in
     predict)
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda \
-        --precision autocast,bf16,bf16-heads --attention flash_or_efficient,cudnn --graph \
+        --precision "${COLON3R_BENCH_PRECISIONS:-autocast,bf16,bf16-heads}" \
+        --attention "${COLON3R_BENCH_ATTENTION:-flash_or_efficient,auto}" --graph \
         --iters "$ITERS" --warmup 3 --json "$R/bench-predict.json" | tee "$R/bench-predict.md"
+      ;;
+    heads)
+      COLON3R_CONCURRENT_HEADS=off "$BIN" bench-predict --config vggt_1b --frames 1,8,32 \
+        --device cuda --precision bf16-heads --attention auto --graph --iters "$ITERS" \
+        --warmup 3 --json "$R/bench-heads-serial.json" | tee "$R/bench-heads-serial.md"
       ;;
     split)
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \
@@ -88,7 +98,7 @@ CFG
           --warmup 2 --json "$R/bench-update-$variant.json" | tee "$R/bench-update-$variant.md"
       done
       ;;
-    *) echo "gpu/bench: unknown part '$part' (predict, split, update, reliability, ceiling)" >&2; exit 2 ;;
+    *) echo "gpu/bench: unknown part '$part' (predict, heads, split, update, reliability, ceiling)" >&2; exit 2 ;;
   esac
 done
 nvidia-smi --query-gpu=name,memory.used --format=csv,noheader || true

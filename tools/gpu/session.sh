@@ -3,10 +3,11 @@
 # binaries the probes need (tools/gpu/build.sh, no ctest), then runs each step in turn with the
 # time that is left (a step that overruns is killed, the next one still runs), so one call always
 # brings back what it could measure. Logs and tables land under $OUT/<step>.
-#   COLON3R_SESSION_STEPS  steps in order (default: "gtest predict update reliability", what the
-#       2026-12-23 calls left: the cuDNN attention path, the bf16 update, the reliability on an
-#       H100): gtest = the GPU tests of model_test named by COLON3R_SESSION_GTEST (default
-#       *Cuda*:*Fused*: bf16 paths, graph replay, cuDNN attention, the fused kernel against the
+#   COLON3R_SESSION_STEPS  steps in order (default: "gtest predict heads reliability update": the
+#       GPU tests, the forward with attention auto and the heads on three streams, then serial, the
+#       reliability and the update with their operator census): gtest = the GPU tests of model_test
+#       named by COLON3R_SESSION_GTEST (default *Cuda*:*Fused*:*Concurrent*: bf16 paths, graph
+#       replay, cuDNN / auto attention, the concurrent heads, the fused kernel against the
 #       operator path); probe = tools/gpu/services_probe.sh; paper = the GPU test
 #       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); profile = a Kineto
 #       trace of the 8-frame VGGT-1B forward (tools/bench/vggt_profile, built in this step, its
@@ -35,9 +36,9 @@ pack() {
 }
 trap pack EXIT
 L=$PWD/.deps/root/usr/lib/x86_64-linux-gnu
-STEPS=${COLON3R_SESSION_STEPS:-gtest predict update reliability}
+STEPS=${COLON3R_SESSION_STEPS:-gtest predict heads reliability update}
 # Only what the steps run is built (the whole tree took 378 s of a 600 s call on an H100 host).
-targets="colon3r model_test"
+targets="colon3r model_test tensor_test"
 case " $STEPS " in *" probe "*)
   targets="$targets colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper" ;;
 esac
@@ -59,8 +60,11 @@ for step in $STEPS; do
   s=$(date +%s)
   if [ "$step" = gtest ]; then
     B=${COLON3R_BUILD_DIR:-build-gpu}/tests
-    timeout -k 5 "$left" "$B/model_test" --gtest_filter="${COLON3R_SESSION_GTEST:-*Cuda*:*Fused*}" \
-      --gtest_brief=1 > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
+    # model_test's GPU tests, then tensor_test's (the stream fork / join, the operator census).
+    timeout -k 5 "$left" "$B/model_test" --gtest_filter="${COLON3R_SESSION_GTEST:-*Cuda*:*Fused*:*Concurrent*}" \
+      --gtest_brief=1 > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log" &&
+      timeout -k 5 60 "$B/tensor_test" --gtest_filter='RunConcurrently.*:OpCensus.*' \
+        --gtest_brief=1 >> "$OUT/$step/table.md" 2>> "$OUT/$step/stderr.log"
   elif [ "$step" = profile ]; then
     B=${COLON3R_BUILD_DIR:-build-gpu}
     {

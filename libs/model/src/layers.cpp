@@ -20,21 +20,23 @@
 #endif
 
 namespace colon3r::model {
-namespace {
 
-// The switch's start value: on, unless COLON3R_FUSED_QK_NORM_ROPE says otherwise. The variable
-// reaches every process of a run (the services inherit it), so a kernel that misbehaves on some
-// GPU can be switched off without a rebuild; a value other than on/off/1/0 is refused at once.
-bool FusedQkNormRopeDefault() {
-  const char* env = std::getenv("COLON3R_FUSED_QK_NORM_ROPE");
+bool OnOffFromEnvironment(const char* name) {
+  const char* env = std::getenv(name);
   if (env == nullptr || *env == '\0') return true;
   const std::string value(env);
   if (value == "1" || value == "on") return true;
   if (value == "0" || value == "off") return false;
-  COLON3R_CHECK(false) << "COLON3R_FUSED_QK_NORM_ROPE=\"" << value
-                       << "\": expected on, off, 1 or 0";
+  COLON3R_CHECK(false) << name << "=\"" << value << "\": expected on, off, 1 or 0";
   return true;
 }
+
+namespace {
+
+// The switch's start value: on, unless COLON3R_FUSED_QK_NORM_ROPE says otherwise. The variable
+// reaches every process of a run (the services inherit it), so a kernel that misbehaves on some
+// GPU can be switched off without a rebuild.
+bool FusedQkNormRopeDefault() { return OnOffFromEnvironment("COLON3R_FUSED_QK_NORM_ROPE"); }
 
 // Read on first use (not at static initialisation, where a refusal could not be reported).
 std::atomic<bool>& FusedQkNormRopeSwitch() {

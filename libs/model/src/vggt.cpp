@@ -1,7 +1,10 @@
 #include "colon3r/model/vggt.hpp"
 
+#include <c10/core/GradMode.h>
 #include <c10/util/Exception.h>
 
+#include <atomic>
+#include <functional>
 #include <optional>
 #include <sstream>
 #include <utility>
@@ -9,6 +12,7 @@
 
 #include "colon3r/core/check.hpp"
 #include "colon3r/geometry/pose_encoding.hpp"
+#include "colon3r/model/layers.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 
 namespace colon3r::model {
@@ -179,7 +183,7 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
     if (ParameterDtype(*point_head_) == depth_dtype) {
       aggregated.layers = LayersIn(aggregated.layers, depth_dtype);
     }
-    if (options.camera) {
+    auto camera = [&] {
       out.pose_enc_list =
           camera_head_->Forward(out.aggregated_tokens_last, options.camera_iterations);
       out.pose_enc = out.pose_enc_list.back();
@@ -187,20 +191,28 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
           geometry::PoseEncodingToExtriIntri(out.pose_enc, height, width);
       out.extrinsics = std::move(extrinsics);
       out.intrinsics = std::move(intrinsics);
-    }
-    if (options.depth) {
-      DptOutput depth =
-          depth_head_->Forward(LayersIn(aggregated.layers, depth_dtype), height,
-                               width, aggregated.patch_start_idx);
-      out.depth = std::move(depth.values);
-      out.depth_conf = std::move(depth.confidence);
-    }
-    if (options.points) {
-      DptOutput points =
+    };
+    auto depth = [&] {
+      DptOutput d = depth_head_->Forward(LayersIn(aggregated.layers, depth_dtype), height, width,
+                                         aggregated.patch_start_idx);
+      out.depth = std::move(d.values);
+      out.depth_conf = std::move(d.confidence);
+    };
+    auto points = [&] {
+      DptOutput p =
           point_head_->Forward(LayersIn(aggregated.layers, ParameterDtype(*point_head_)), height,
                                width, aggregated.patch_start_idx);
-      out.world_points = std::move(points.values);
-      out.world_points_conf = std::move(points.confidence);
+      out.world_points = std::move(p.values);
+      out.world_points_conf = std::move(p.confidence);
+    };
+    std::vector<std::function<void()>> heads;
+    if (options.camera) heads.emplace_back(camera);
+    if (options.depth) heads.emplace_back(depth);
+    if (options.points) heads.emplace_back(points);
+    if (reference.is_cuda() && !at::GradMode::is_enabled() && ConcurrentHeadsEnabled()) {
+      RunConcurrently(reference.device(), heads);
+    } else {
+      for (const auto& head : heads) head();
     }
     return out;
   } catch (const c10::Error& e) {
@@ -208,6 +220,19 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
                          e.what_without_backtrace());
   }
 }
+
+namespace {
+std::atomic<bool>& ConcurrentHeadsSwitch() {
+  static std::atomic<bool> enabled{OnOffFromEnvironment("COLON3R_CONCURRENT_HEADS")};
+  return enabled;
+}
+}  // namespace
+
+void SetConcurrentHeads(bool enabled) {
+  ConcurrentHeadsSwitch().store(enabled, std::memory_order_relaxed);
+}
+
+bool ConcurrentHeadsEnabled() { return ConcurrentHeadsSwitch().load(std::memory_order_relaxed); }
 
 Result<std::shared_ptr<Vggt>> CreateVggt(const VggtConfig& config, uint64_t seed) {
   RETURN_IF_ERROR(config.Validate());

@@ -5,6 +5,7 @@
 #include <ATen/autocast_mode.h>
 
 #ifdef COLON3R_WITH_CUDA
+#include <ATen/cuda/CUDAEvent.h>
 #include <ATen/cuda/CUDAGraph.h>
 #include <c10/cuda/CUDACachingAllocator.h>
 #include <c10/cuda/CUDAFunctions.h>
@@ -39,16 +40,105 @@ namespace {
 // The backend SetAttentionBackend chose last (process-wide, as LibTorch's own SDP flags).
 std::atomic<AttentionBackend> g_attention_backend{AttentionBackend::kAll};
 std::mutex g_attention_mutex;
+
+// Which kernels at::scaled_dot_product_attention may take: LibTorch's process-wide flags.
+struct SdpFlags {
+  bool flash = false, efficient = false, math = false, cudnn = false;
+  bool operator==(const SdpFlags& o) const {
+    return flash == o.flash && efficient == o.efficient && math == o.math && cudnn == o.cudnn;
+  }
+};
+
+SdpFlags FlagsOf(AttentionBackend backend) {
+  const bool all = backend == AttentionBackend::kAll;
+  SdpFlags f;
+  f.flash = all || backend == AttentionBackend::kFlash ||
+            backend == AttentionBackend::kFlashOrEfficient;
+  f.efficient = all || backend == AttentionBackend::kEfficient ||
+                backend == AttentionBackend::kFlashOrEfficient;
+  f.math = all || backend == AttentionBackend::kMath;
+  f.cudnn = all || backend == AttentionBackend::kCudnn;
+  return f;
+}
+
+// Sets the flags; the caller holds g_attention_mutex. `all` also allows the "overrideable"
+// backend (other devices' kernels, 2.5+), which answers "Invalid backend" for CUDA inputs when
+// it is reached: off unless every backend is allowed, so that a refused choice says why
+// (LibTorch's "... not used because" warnings) instead.
+void ApplyFlags(const SdpFlags& f, bool all) {
+  at::globalContext().setSDPUseFlash(f.flash);
+  at::globalContext().setSDPUseMemEfficient(f.efficient);
+  at::globalContext().setSDPUseMath(f.math);
+#if COLON3R_TORCH_AT_LEAST(2, 3)
+  at::globalContext().setSDPUseCuDNN(f.cudnn);
+#endif
+#if COLON3R_TORCH_AT_LEAST(2, 5)
+  at::globalContext().setSDPUseOverrideable(all);
+#endif
+  (void)all;
+}
+
+// kAuto's choice for one call, from the 2026-12-23 H100 / H200 measurements (PERF.md): cuDNN's
+// fused attention for bf16 / fp16 on sm90+ (8 frames 145.7 -> 129.8 ms, 32 frames 997.5 -> 844.2
+// ms on an H100 against FlashAttention-2; per call 1.18 vs 1.76 ms for the 8-frame global
+// attention), FlashAttention-2 for half types elsewhere (cuDNN unmeasured there), memory-efficient
+// attention for float32 (flash and cuDNN have no float32 kernel; the math kernel materialises the
+// N x N scores), and LibTorch's own choice on the CPU.
+SdpFlags AutoFlags(const at::Tensor& q) {
+  SdpFlags f;
+  if (!q.is_cuda()) return FlagsOf(AttentionBackend::kAll);
+  const bool half = q.scalar_type() == at::kBFloat16 || q.scalar_type() == at::kHalf;
+  if (!half) {
+    f.efficient = true;
+    return f;
+  }
+#if COLON3R_TORCH_AT_LEAST(2, 3) && defined(COLON3R_WITH_CUDA)
+  static std::atomic<int> major_of[16] = {};
+  const int index = q.device().index();
+  if (index >= 0 && index < 16) {
+    int major = major_of[index].load();
+    if (major == 0) {
+      if (cudaDeviceGetAttribute(&major, cudaDevAttrComputeCapabilityMajor, index) != cudaSuccess) {
+        major = -1;
+      }
+      major_of[index].store(major);
+    }
+    if (major >= 9) {
+      f.cudnn = true;
+      return f;
+    }
+  }
+#endif
+  f.flash = true;
+  return f;
+}
+// What kAuto's last call set (under g_attention_mutex; SetAttentionBackend clears it).
+SdpFlags g_auto_flags;
+bool g_auto_applied = false;
 }  // namespace
 #endif
 
 at::Tensor ScaledDotProductAttention(const at::Tensor& q, const at::Tensor& k,
                                      const at::Tensor& v) {
+#if COLON3R_TORCH_AT_LEAST(2, 0)
+  const AttentionBackend backend = g_attention_backend.load();
+  if (backend == AttentionBackend::kAuto) {
+    // The flags are process-wide: set for this call and held until it has been dispatched.
+    std::lock_guard<std::mutex> lock(g_attention_mutex);
+    const SdpFlags want = AutoFlags(q);
+    if (!g_auto_applied || !(want == g_auto_flags)) {
+      ApplyFlags(want, /*all=*/false);
+      g_auto_flags = want;
+      g_auto_applied = true;
+    }
+    return at::scaled_dot_product_attention(q, k, v);
+  }
+#endif
 #if COLON3R_TORCH_AT_LEAST(2, 3)
   // cuDNN has no float32 kernel, and VGGT runs float32 attention where the official model does
   // (the camera head's trunk outside autocast): under kCudnn such a call takes memory-efficient
   // attention, switched on for this call only.
-  if (q.scalar_type() == at::kFloat && g_attention_backend.load() == AttentionBackend::kCudnn) {
+  if (q.scalar_type() == at::kFloat && backend == AttentionBackend::kCudnn) {
     std::lock_guard<std::mutex> lock(g_attention_mutex);
     // Off again on every exit, a throwing call included: kCudnn must stay cuDNN-only for bf16.
     struct EfficientForThisCall {
@@ -76,6 +166,7 @@ const char* AttentionBackendName(AttentionBackend backend) {
     case AttentionBackend::kMath: return "math";
     case AttentionBackend::kFlashOrEfficient: return "flash_or_efficient";
     case AttentionBackend::kCudnn: return "cudnn";
+    case AttentionBackend::kAuto: return "auto";
   }
   return "?";
 }
@@ -83,45 +174,35 @@ const char* AttentionBackendName(AttentionBackend backend) {
 Result<AttentionBackend> ParseAttentionBackend(const std::string& name) {
   for (AttentionBackend b :
        {AttentionBackend::kAll, AttentionBackend::kFlash, AttentionBackend::kEfficient,
-        AttentionBackend::kMath, AttentionBackend::kFlashOrEfficient, AttentionBackend::kCudnn}) {
+        AttentionBackend::kMath, AttentionBackend::kFlashOrEfficient, AttentionBackend::kCudnn,
+        AttentionBackend::kAuto}) {
     if (name == AttentionBackendName(b)) return b;
   }
   return InvalidArgumentError("attention backend '" + name +
-                              "': expected all, flash, efficient, math, flash_or_efficient or "
-                              "cudnn");
+                              "': expected all, flash, efficient, math, flash_or_efficient, "
+                              "cudnn or auto");
 }
 
 Status SetAttentionBackend(AttentionBackend backend) {
 #if COLON3R_TORCH_AT_LEAST(2, 0)
-  std::lock_guard<std::mutex> lock(g_attention_mutex);
-  const bool flash = backend == AttentionBackend::kAll || backend == AttentionBackend::kFlash ||
-                     backend == AttentionBackend::kFlashOrEfficient;
-  const bool efficient = backend == AttentionBackend::kAll ||
-                         backend == AttentionBackend::kEfficient ||
-                         backend == AttentionBackend::kFlashOrEfficient;
-  const bool math = backend == AttentionBackend::kAll || backend == AttentionBackend::kMath;
-  at::globalContext().setSDPUseFlash(flash);
-  at::globalContext().setSDPUseMemEfficient(efficient);
-  at::globalContext().setSDPUseMath(math);
-#if COLON3R_TORCH_AT_LEAST(2, 3)
-  at::globalContext().setSDPUseCuDNN(backend == AttentionBackend::kAll ||
-                                     backend == AttentionBackend::kCudnn);
-#if COLON3R_TORCH_AT_LEAST(2, 5)
-  // The "overrideable" backend (other devices' kernels, 2.5+) answers "Invalid backend" for CUDA
-  // inputs when it is reached: off unless every backend is allowed, so that a refused choice
-  // says why (LibTorch's "... not used because" warnings) instead.
-  at::globalContext().setSDPUseOverrideable(backend == AttentionBackend::kAll);
-#endif
-#else
+#if !COLON3R_TORCH_AT_LEAST(2, 3)
   if (backend == AttentionBackend::kCudnn) {
     return UnimplementedError("attention backend 'cudnn' needs LibTorch >= 2.3 (this is " +
                               TorchVersionString() + ")");
   }
 #endif
+  std::lock_guard<std::mutex> lock(g_attention_mutex);
+  // kAuto sets the flags per call; until its first call, LibTorch's own choice.
+  const AttentionBackend flags = backend == AttentionBackend::kAuto ? AttentionBackend::kAll : backend;
+  ApplyFlags(FlagsOf(flags), flags == AttentionBackend::kAll);
+  g_auto_applied = false;
   g_attention_backend.store(backend);
   return OkStatus();
 #else
-  if (backend == AttentionBackend::kAll || backend == AttentionBackend::kMath) return OkStatus();
+  if (backend == AttentionBackend::kAll || backend == AttentionBackend::kMath ||
+      backend == AttentionBackend::kAuto) {
+    return OkStatus();
+  }
   return UnimplementedError(std::string("attention backend '") + AttentionBackendName(backend) +
                             "' needs LibTorch >= 2.0 (this is " + TorchVersionString() + ")");
 #endif
@@ -181,6 +262,32 @@ void* CurrentCudaStream() {
   if (at::hasCUDA()) return c10::cuda::getCurrentCUDAStream().stream();
 #endif
   return nullptr;
+}
+
+void RunConcurrently(const at::Device& device, const std::vector<std::function<void()>>& branches) {
+#ifdef COLON3R_WITH_CUDA
+  if (device.is_cuda() && branches.size() > 1) {
+    const c10::cuda::CUDAGuard device_guard(device);
+    const c10::cuda::CUDAStream current = c10::cuda::getCurrentCUDAStream(device.index());
+    at::cuda::CUDAEvent fork;
+    fork.record(current);
+    std::vector<at::cuda::CUDAEvent> joins(branches.size());
+    for (size_t i = 1; i < branches.size(); ++i) {
+      const c10::cuda::CUDAStream side = c10::cuda::getStreamFromPool(false, device.index());
+      fork.block(side);
+      {
+        const c10::cuda::CUDAStreamGuard on_side(side);
+        branches[i]();
+      }
+      joins[i].record(side);
+    }
+    branches[0]();
+    for (size_t i = 1; i < branches.size(); ++i) joins[i].block(current);
+    return;
+  }
+#endif
+  (void)device;
+  for (const auto& branch : branches) branch();
 }
 
 void CudaSynchronize() {

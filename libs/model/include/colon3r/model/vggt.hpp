@@ -119,6 +119,13 @@ class Vggt : public torch::nn::Module {
   std::map<std::string, at::Tensor> kept_tensors_;
 };
 
+// Without autograd on CUDA, Vggt::Forward runs its three heads (camera, depth, points) on three
+// streams at once (colon3r::RunConcurrently): each head alone leaves SMs idle at few frames. The
+// results are those of the serial order (no head reads another's output). On by default, or as
+// COLON3R_CONCURRENT_HEADS (on/off/1/0) says; process-wide, for the A/B and the GPU tests.
+void SetConcurrentHeads(bool enabled);
+bool ConcurrentHeadsEnabled();
+
 // A validated config -> a randomly initialised float32 CPU model (seeded).
 Result<std::shared_ptr<Vggt>> CreateVggt(const VggtConfig& config, uint64_t seed);
 

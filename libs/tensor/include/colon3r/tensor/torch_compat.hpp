@@ -8,6 +8,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "colon3r/core/status.hpp"
 
@@ -42,9 +43,13 @@ at::Tensor ScaledDotProductAttention(const at::Tensor& q, const at::Tensor& k,
 //   kFlashOrEfficient  flash where it applies, else memory-efficient (no silent math fallback);
 //   kCudnn      cuDNN's fused attention (LibTorch >= 2.3; bf16 / fp16 on sm80+); a float32 call,
 //               which cuDNN has no kernel for, takes memory-efficient attention.
-// On 1.13 only the plain formula exists: kMath and kAll are accepted, the others return
+//   kAuto       chosen per call, the fastest measured (PERF.md, 2026-12-23): cuDNN for bf16 /
+//               fp16 on sm90+ (LibTorch >= 2.3), else FlashAttention-2 for bf16 / fp16,
+//               memory-efficient for float32, LibTorch's own choice on the CPU. The flags are
+//               process-wide, so each call sets them under a lock held while it dispatches.
+// On 1.13 only the plain formula exists: kMath, kAll and kAuto are accepted, the others return
 // Unimplemented.
-enum class AttentionBackend { kAll, kFlash, kEfficient, kMath, kFlashOrEfficient, kCudnn };
+enum class AttentionBackend { kAll, kFlash, kEfficient, kMath, kFlashOrEfficient, kCudnn, kAuto };
 const char* AttentionBackendName(AttentionBackend backend);  // "all", "flash", ...
 Result<AttentionBackend> ParseAttentionBackend(const std::string& name);
 Status SetAttentionBackend(AttentionBackend backend);
@@ -82,6 +87,15 @@ std::string CudaDeviceName();
 // The current CUDA stream of the current device as a cudaStream_t (void* here, so that callers
 // need no CUDA header), for the project's own kernels; nullptr without CUDA.
 void* CurrentCudaStream();
+
+// Runs `branches` so that the device may execute them at once: on a CUDA `device` branch 0 on the
+// current stream and each other on a stream of LibTorch's pool, forked from the current stream
+// and joined back into it before returning (graph capture follows the same fork / join); on the
+// CPU, or with one branch, one after the other. The host enqueues them in turn (one thread), so
+// the gain is the device's: independent work that alone would leave SMs idle. Every tensor a
+// branch reads must stay alive until this returns (the join orders the later reuse of its
+// memory). A branch that throws leaves the others unrun.
+void RunConcurrently(const at::Device& device, const std::vector<std::function<void()>>& branches);
 
 // A CUDA graph of a fixed-shape computation (LibTorch's at::cuda::CUDAGraph). Capture runs
 // `body` `warmup` times on a side stream (cuBLAS / cuDNN handles, kernel selection), then once

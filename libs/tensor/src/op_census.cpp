@@ -1,0 +1,178 @@
+#include "colon3r/tensor/op_census.hpp"
+
+#include <ATen/ATen.h>
+#include <ATen/record_function.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cstring>
+#include <mutex>
+#include <set>
+#include <stdexcept>
+
+#include "colon3r/tensor/torch_compat.hpp"
+
+namespace colon3r {
+namespace {
+
+// The one census at a time: its counts, under a mutex (the autograd engine's device threads run
+// the callbacks too).
+struct CensusState {
+  std::mutex mutex;
+  OpCounts counts;
+};
+std::atomic<CensusState*> g_state{nullptr};
+thread_local int t_depth = 0;  // operators open on this thread
+
+// Operators that read no tensor memory (views, metadata, allocation).
+bool IsViewOrMeta(const char* name) {
+  static const std::set<std::string> kViews = {
+      "aten::view", "aten::reshape", "aten::_reshape_alias", "aten::select", "aten::narrow",
+      "aten::slice", "aten::expand", "aten::expand_as", "aten::unsqueeze", "aten::squeeze",
+      "aten::permute", "aten::transpose", "aten::t", "aten::as_strided", "aten::detach",
+      "aten::alias", "aten::unbind", "aten::split", "aten::chunk", "aten::view_as",
+      "aten::empty", "aten::empty_like", "aten::empty_strided", "aten::resize_",
+      "aten::lift_fresh", "aten::set_", "aten::requires_grad_", "aten::_unsafe_view",
+      "aten::flatten", "aten::unflatten", "aten::movedim", "aten::diagonal", "aten::split_with_sizes"};
+  return kViews.count(name) > 0;
+}
+
+int64_t TensorBytes(const c10::IValue& v) {
+  if (v.isTensor()) {
+    const at::Tensor& t = v.toTensor();
+    return t.defined() ? static_cast<int64_t>(t.numel()) * static_cast<int64_t>(t.element_size())
+                       : 0;
+  }
+  if (v.isTensorList()) {
+    int64_t sum = 0;
+    for (const at::Tensor& t : v.toTensorList().vec()) {
+      if (t.defined()) sum += static_cast<int64_t>(t.numel()) * static_cast<int64_t>(t.element_size());
+    }
+    return sum;
+  }
+  return 0;
+}
+
+// A top-level read of device memory by the host: item() (aten::_local_scalar_dense on a device
+// tensor) or a copy whose destination is on the CPU and source is not.
+bool IsSync(const at::RecordFunction& fn) {
+  const char* name = fn.name();
+  const auto inputs = fn.inputs();
+  if (std::strcmp(name, "aten::_local_scalar_dense") == 0 || std::strcmp(name, "aten::item") == 0) {
+    return !inputs.empty() && inputs[0].isTensor() && !inputs[0].toTensor().is_cpu();
+  }
+  if (std::strcmp(name, "aten::copy_") == 0 && inputs.size() >= 2 && inputs[0].isTensor() &&
+      inputs[1].isTensor()) {
+    return inputs[0].toTensor().is_cpu() && !inputs[1].toTensor().is_cpu();
+  }
+  return false;
+}
+
+// Depth counts the operators open on this thread; an autograd node does not, so the operators a
+// node runs are the backward's top-level ones (what the engine dispatches for it).
+// The autograd engine wraps each node it runs in a FUNCTION-scope record of this name: like the
+// node itself it is no operator, and the operators inside it are the backward's top-level ones.
+bool IsNodeWrapper(const at::RecordFunction& fn) {
+  static constexpr char kWrapper[] = "autograd::engine::evaluate_function";
+  return std::strncmp(fn.name(), kWrapper, sizeof(kWrapper) - 1) == 0;
+}
+
+std::unique_ptr<at::ObserverContext> OnStart(const at::RecordFunction& fn) {
+  if (fn.scope() == at::RecordScope::FUNCTION && IsNodeWrapper(fn)) return nullptr;
+  const bool node = fn.scope() == at::RecordScope::BACKWARD_FUNCTION;
+  const int depth = node ? t_depth : t_depth++;
+  CensusState* state = g_state.load();
+  if (state == nullptr) return nullptr;
+  std::lock_guard<std::mutex> lock(state->mutex);
+  OpCounts& c = state->counts;
+  if (node) {
+    ++c.backward_nodes;
+    return nullptr;
+  }
+  ++c.all;
+  if (depth > 0) return nullptr;
+  ++c.top_level;
+  ++c.by_name[fn.name()];
+  if (IsSync(fn)) ++c.syncs;
+  if (!IsViewOrMeta(fn.name())) {
+    for (const c10::IValue& v : fn.inputs()) c.input_bytes += TensorBytes(v);
+  }
+  return nullptr;
+}
+
+void OnEnd(const at::RecordFunction& fn, at::ObserverContext* /*ctx*/) {
+  if (fn.scope() == at::RecordScope::BACKWARD_FUNCTION || IsNodeWrapper(fn)) return;
+  if (t_depth > 0) --t_depth;
+}
+
+}  // namespace
+
+std::vector<std::pair<std::string, int64_t>> OpCounts::Top(size_t n) const {
+  std::vector<std::pair<std::string, int64_t>> out(by_name.begin(), by_name.end());
+  std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) {
+    return a.second != b.second ? a.second > b.second : a.first < b.first;
+  });
+  if (out.size() > n) out.resize(n);
+  return out;
+}
+
+OpCounts OpCounts::operator-(const OpCounts& earlier) const {
+  OpCounts d = *this;
+  d.top_level -= earlier.top_level;
+  d.all -= earlier.all;
+  d.syncs -= earlier.syncs;
+  d.input_bytes -= earlier.input_bytes;
+  d.backward_nodes -= earlier.backward_nodes;
+  for (const auto& [name, count] : earlier.by_name) {
+    auto it = d.by_name.find(name);
+    if (it == d.by_name.end()) continue;
+    it->second -= count;
+    if (it->second == 0) d.by_name.erase(it);
+  }
+  return d;
+}
+
+OpCensus::OpCensus() {
+  CensusState* expected = nullptr;
+  auto* state = new CensusState();
+  if (!g_state.compare_exchange_strong(expected, state)) {
+    delete state;
+    throw std::logic_error("OpCensus: another census is running (one at a time)");
+  }
+  // The callbacks of the operators (FUNCTION) and of the autograd nodes (BACKWARD_FUNCTION);
+  // thread-local, so other threads' work is not counted, but inherited by the autograd engine's
+  // threads that run this thread's backward.
+  handle_ = at::addThreadLocalCallback(
+      at::RecordFunctionCallback(&OnStart, &OnEnd)
+          .needsInputs(true)
+          .scopes({at::RecordScope::FUNCTION, at::RecordScope::BACKWARD_FUNCTION}));
+}
+
+OpCensus::~OpCensus() {
+  at::removeCallback(handle_);
+  delete g_state.exchange(nullptr);
+}
+
+OpCounts OpCensus::counts() const {
+  CensusState* state = g_state.load();
+  std::lock_guard<std::mutex> lock(state->mutex);
+  return state->counts;
+}
+
+double EagerOpHostMicros(int ops, int rounds) {
+  if (!CudaAvailable()) return -1.0;
+  at::Tensor x = at::zeros({256}, at::TensorOptions().device(at::kCUDA));
+  std::vector<double> per_op;
+  for (int r = 0; r < rounds + 1; ++r) {
+    const auto t0 = std::chrono::steady_clock::now();
+    for (int i = 0; i < ops; ++i) x = at::add(x, 1.0);
+    const auto t1 = std::chrono::steady_clock::now();
+    (void)x.sum().item<double>();
+    if (r > 0) per_op.push_back(std::chrono::duration<double, std::micro>(t1 - t0).count() / ops);
+  }
+  std::sort(per_op.begin(), per_op.end());
+  return per_op[per_op.size() / 2];
+}
+
+}  // namespace colon3r
