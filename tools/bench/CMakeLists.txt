@@ -23,11 +23,12 @@ if(TARGET colon3r::mapping)
   set_target_properties(live_latency PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 endif()
 
-# A Kineto trace of VGGT forwards on CUDA (tools/gpu/trace_summary.py summarises it); built only
+# A Kineto trace of VGGT forwards or of the reliability on CUDA (tools/gpu/trace_summary.py
+# summarises it); built only
 # where asked for (tools/gpu/session.sh step `profile`), as LibTorch's profiler API is internal.
 if(TARGET colon3r::model)
   add_executable(vggt_profile EXCLUDE_FROM_ALL vggt_profile.cpp)
-  target_link_libraries(vggt_profile PRIVATE colon3r::flags colon3r::model colon3r::tensor
-                        colon3r::core)
+  target_link_libraries(vggt_profile PRIVATE colon3r::flags colon3r::model colon3r::reliability
+                        colon3r::tensor colon3r::core)
   set_target_properties(vggt_profile PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 endif()

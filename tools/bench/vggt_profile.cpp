@@ -2,14 +2,19 @@
 // random-weight preset after `--warmup` untimed ones, written as a Chrome trace (chrome://tracing,
 // Perfetto) that tools/gpu/trace_summary.py turns into a table of GPU kernel time per kernel
 // family. Eager, not graph replay: the kernels are the same, and every one shows in the trace.
+// `--workload reliability` traces METHOD.md §5 instead: ComputeTeacherReliability +
+// CombineWithStudent of one window of `--frames` frames (all directed pairs) on a synthetic teacher
+// (depth 2-2.5, the camera moving 1 % of the depth per frame, a pinhole of 0.8 W focal length).
 //
 //   vggt_profile --config vggt_1b --frames 8 --size 518 --precision bf16-heads [--fused on|off]
-//                [--parts all|aggregator] --out trace.json
+//                [--parts all|aggregator] [--workload forward|reliability] --out trace.json
 #include <ATen/ATen.h>
+#include <ATen/CPUGeneratorImpl.h>
 #include <c10/core/GradMode.h>
 #include <torch/csrc/autograd/profiler_kineto.h>
 
 #include <cstdio>
+#include <functional>
 #include <set>
 #include <string>
 
@@ -18,6 +23,8 @@
 #include "colon3r/model/layers.hpp"
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/model/vggt_config.hpp"
+#include "colon3r/reliability/options.hpp"
+#include "colon3r/reliability/reliability.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #include "tool_main.hpp"
 
@@ -32,10 +39,64 @@ const std::vector<FlagSpec> kFlags = {
     {"fused", "the fused q/k norm + RoPE kernel: on or off (default: COLON3R_FUSED_QK_NORM_ROPE)",
      false, false, ""},
     {"parts", "all (every head but track) or aggregator", false, false, "all"},
+    {"workload", "forward (VGGT) or reliability (METHOD.md section 5 of one window)", false, false,
+     "forward"},
     {"warmup", "untraced forwards first", false, false, "3"},
     {"repeat", "traced forwards", false, false, "2"},
     {"out", "the Chrome trace (JSON) to write", false, true, ""},
 };
+
+// The Kineto trace of `repeat` calls of `work` (after the caller's warm-up), saved to `out`.
+Status Trace(const std::function<Status()>& work, long long repeat, const std::string& out) {
+  namespace prof = torch::profiler::impl;
+  const prof::ProfilerConfig profiler(prof::ProfilerState::KINETO);
+  const std::set<prof::ActivityType> activities = {prof::ActivityType::CPU,
+                                                   prof::ActivityType::CUDA};
+  torch::autograd::profiler::prepareProfiler(profiler, activities);
+  torch::autograd::profiler::enableProfiler(profiler, activities);
+  for (long long i = 0; i < repeat; ++i) RETURN_IF_ERROR(work());
+  CudaSynchronize();
+  const auto result = torch::autograd::profiler::disableProfiler();
+  result->save(out);
+  return OkStatus();
+}
+
+// The reliability of one synthetic window, traced.
+Status RunReliability(long long frames, long long size, long long warmup, long long repeat,
+                      const std::string& out) {
+  if (frames < 2) return InvalidArgumentError("--frames: the reliability needs at least 2");
+  const at::TensorOptions opts = at::TensorOptions(at::kFloat).device(at::kCUDA);
+  at::Generator generator = at::detail::createCPUGenerator(5);
+  const at::Tensor images = at::rand({frames, 3, size, size}, generator).to(opts);
+  reliability::WindowGeometry teacher;
+  teacher.depth = (2.0 + 0.5 * at::rand({frames, size, size}, generator)).to(opts);
+  teacher.depth_conf = (1.0 + at::rand({frames, size, size}, generator)).to(opts);
+  at::Tensor extrinsics = at::zeros({frames, 3, 4});
+  extrinsics.narrow(2, 0, 3).copy_(at::eye(3).expand({frames, 3, 3}));
+  const int64_t s = frames;
+  extrinsics.select(2, 3).select(1, 2).copy_(at::arange(s, at::kFloat) * 0.02);
+  teacher.extrinsics = extrinsics.to(opts);
+  at::Tensor k = at::zeros({frames, 3, 3});
+  k.select(1, 0).select(1, 0).fill_(0.8 * size);
+  k.select(1, 1).select(1, 1).fill_(0.8 * size);
+  k.select(1, 0).select(1, 2).fill_(size / 2.0);
+  k.select(1, 1).select(1, 2).fill_(size / 2.0);
+  k.select(1, 2).select(1, 2).fill_(1.0);
+  teacher.intrinsics = k.to(opts);
+  const at::Tensor student = teacher.depth * 1.05;
+  const reliability::ReliabilityOptions options;
+  auto work = [&]() -> Status {
+    ASSIGN_OR_RETURN(const reliability::TeacherReliability t,
+                     reliability::ComputeTeacherReliability(images, teacher, options));
+    return reliability::CombineWithStudent(t, student, options).status();
+  };
+  for (long long i = 0; i < warmup; ++i) RETURN_IF_ERROR(work());
+  CudaSynchronize();
+  RETURN_IF_ERROR(Trace(work, repeat, out));
+  std::printf("vggt_profile: reliability, %lld frames of %lld px (%lld pairs): %lld runs -> %s\n",
+              frames, size, frames * (frames - 1), repeat, out.c_str());
+  return OkStatus();
+}
 
 Status Run(const Flags& flags) {
   if (!CudaAvailable()) return UnavailableError("vggt_profile: needs a CUDA device");
@@ -53,6 +114,12 @@ Status Run(const Flags& flags) {
   if (fused != "on" && fused != "off") return InvalidArgumentError("--fused: expected on or off");
   if (parts != "all" && parts != "aggregator") {
     return InvalidArgumentError("--parts: expected all or aggregator");
+  }
+  if (flags.Get("workload") == "reliability") {
+    return RunReliability(frames, size, warmup, repeat, flags.Get("out"));
+  }
+  if (flags.Get("workload") != "forward") {
+    return InvalidArgumentError("--workload: expected forward or reliability");
   }
   if (size % config.patch_size != 0) {
     return InvalidArgumentError("--size: must be a multiple of " +
@@ -72,16 +139,8 @@ Status Run(const Flags& flags) {
   for (long long i = 0; i < warmup; ++i) RETURN_IF_ERROR(vggt->Forward(images, options).status());
   CudaSynchronize();
 
-  namespace prof = torch::profiler::impl;
-  const prof::ProfilerConfig profiler(prof::ProfilerState::KINETO);
-  const std::set<prof::ActivityType> activities = {prof::ActivityType::CPU,
-                                                   prof::ActivityType::CUDA};
-  torch::autograd::profiler::prepareProfiler(profiler, activities);
-  torch::autograd::profiler::enableProfiler(profiler, activities);
-  for (long long i = 0; i < repeat; ++i) RETURN_IF_ERROR(vggt->Forward(images, options).status());
-  CudaSynchronize();
-  const auto result = torch::autograd::profiler::disableProfiler();
-  result->save(flags.Get("out"));
+  RETURN_IF_ERROR(Trace([&] { return vggt->Forward(images, options).status(); }, repeat,
+                        flags.Get("out")));
   std::printf("vggt_profile: %s, %lld frames of %lld px, %s, fused %s, %s: %lld forwards -> %s\n",
               flags.Get("config").c_str(), frames, size, flags.Get("precision").c_str(),
               fused.c_str(), parts.c_str(), repeat, flags.Get("out").c_str());

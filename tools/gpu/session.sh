@@ -9,9 +9,11 @@
 #       named by COLON3R_SESSION_GTEST (default *Cuda*:*Fused*:*Concurrent*: bf16 paths, graph
 #       replay, cuDNN / auto attention, the concurrent heads, the fused kernel against the
 #       operator path); probe = tools/gpu/services_probe.sh; paper = the GPU test
-#       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); profile = a Kineto
-#       trace of the 8-frame VGGT-1B forward (tools/bench/vggt_profile, built in this step, its
-#       build allowed to fail alone) summarised per kernel family (tools/gpu/trace_summary.py);
+#       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); profile = Kineto
+#       traces of the 8-frame VGGT-1B forward (fused kernel on and off, COLON3R_PROFILE_FUSED) and
+#       of the reliability of one 8-frame 518 x 518 window (tools/bench/vggt_profile, built in this
+#       step, its build allowed to fail alone) summarised per kernel family
+#       (tools/gpu/trace_summary.py);
 #       any other = that part of tools/gpu/bench.sh (predict, split, update, reliability,
 #       ceiling). Only the binaries the steps need are built (the services for probe,
 #       integration_test for paper). When the gtest step fails, the later steps run with the
@@ -69,11 +71,15 @@ for step in $STEPS; do
     B=${COLON3R_BUILD_DIR:-build-gpu}
     {
       timeout -k 5 "$left" cmake --build "$B" --target vggt_profile > "$OUT/$step/build.log" 2>&1 &&
-        for f in $(case "${COLON3R_FUSED_QK_NORM_ROPE:-on}" in off|0) echo off ;; *) echo on off ;; esac); do
-          timeout -k 5 "$left" "$B/bin/vggt_profile" --frames 8 --fused $f --out "/tmp/trace-$f.json" &&
+        for f in $(case "${COLON3R_FUSED_QK_NORM_ROPE:-on}" in off|0) echo off ;; *) echo "${COLON3R_PROFILE_FUSED:-on off}" ;; esac); do
+          timeout -k 5 "$left" "$B/bin/vggt_profile" --frames 8 --fused "$f" --out "/tmp/trace-$f.json" &&
             echo "### 8 frames, bf16-heads, fused q/k norm + RoPE $f" && echo &&
             python3 tools/gpu/trace_summary.py "/tmp/trace-$f.json" 2 --top 20 && echo
         done
+        timeout -k 5 "$left" "$B/bin/vggt_profile" --workload reliability --frames 8 --size 518 \
+          --repeat 3 --out /tmp/trace-reliability.json &&
+          echo "### reliability of one 8-frame 518 x 518 window (56 pairs), per run" && echo &&
+          python3 tools/gpu/trace_summary.py /tmp/trace-reliability.json 3 --top 25
     } > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log"
     tail -20 "$OUT/$step/build.log" >> "$OUT/$step/stderr.log"
   elif [ "$step" = probe ]; then
