@@ -16,8 +16,8 @@
 #       (tools/gpu/trace_summary.py);
 #       any other = that part of tools/gpu/bench.sh (predict, split, update, reliability,
 #       ceiling). Only the binaries the steps need are built (the services for probe,
-#       integration_test for paper). When the gtest step fails, the later steps run with the
-#       fused kernel off (COLON3R_FUSED_QK_NORM_ROPE=off)
+#       integration_test for paper). When the gtest step fails, the later steps run without the fast path whose test failed
+#       (COLON3R_FUSED_QK_NORM_ROPE=off, COLON3R_CONCURRENT_HEADS=off)
 #   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin);
 #       each step also has its own cap (gtest 90 s, probe 170 s, paper 240 s, others 200 s)
 set -uo pipefail
@@ -92,11 +92,14 @@ for step in $STEPS; do
   fi
   rc=$?
   echo "gpu/session: $step rc=$rc in $(( $(date +%s) - s )) s"
-  # The fused kernel failing its tests must not take the later measurements with it: they run
-  # on the operator path (every process of a run inherits the switch).
+  # A fast path failing its tests must not take the later measurements with it: they run without
+  # it (every process of a run inherits the switch): the fused kernel off when a fused test
+  # failed, the heads one after the other when a stream test failed, both when unsure.
   if [ "$step" = gtest ] && [ "$rc" != 0 ]; then
-    export COLON3R_FUSED_QK_NORM_ROPE=off
-    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=off"
+    failed=$(grep '^\[  FAILED  \]' "$OUT/$step/table.md" || true)
+    if [ -z "$failed" ] || echo "$failed" | grep -q 'Fused'; then export COLON3R_FUSED_QK_NORM_ROPE=off; fi
+    if [ -z "$failed" ] || echo "$failed" | grep -q 'Heads\|RunConcurrently'; then export COLON3R_CONCURRENT_HEADS=off; fi
+    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=${COLON3R_FUSED_QK_NORM_ROPE:-on} COLON3R_CONCURRENT_HEADS=${COLON3R_CONCURRENT_HEADS:-on}"
   fi
   cat "$OUT/$step/table.md"; tail -5 "$OUT/$step/stderr.log"
 done
