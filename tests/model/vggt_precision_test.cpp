@@ -328,14 +328,28 @@ TEST(CudaAttention, AutoBackendFollowsEachCallsDtype) {
   const at::Tensor q = input(), k = input(), v = input();
   ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kMath).ok());
   const at::Tensor exact = ScaledDotProductAttention(q, k, v);
+  const at::Tensor qb = q.to(at::kBFloat16), kb = k.to(at::kBFloat16), vb = v.to(at::kBFloat16);
+  // What auto must pick: cuDNN for bf16 on sm90+, else flash; memory-efficient for float32.
+  const bool cudnn = COLON3R_TORCH_AT_LEAST(2, 3) && CudaComputeCapabilityMajor() >= 9;
+  ASSERT_TRUE(
+      SetAttentionBackend(cudnn ? AttentionBackend::kCudnn : AttentionBackend::kFlash).ok());
+  const at::Tensor chosen_bf16 = ScaledDotProductAttention(qb, kb, vb);
+  ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kEfficient).ok());
+  const at::Tensor chosen_f32 = ScaledDotProductAttention(q, k, v);
+  // bf16 against the exact float32 result: the largest error relative to the largest output (a
+  // mean of element-wise relative errors is ruled by the outputs near zero).
+  auto scaled_error = [&](const at::Tensor& t) {
+    return ((t.to(at::kFloat) - exact).abs().max() / exact.abs().max()).item<double>();
+  };
   for (int round = 0; round < 2; ++round) {
     SCOPED_TRACE(round);
     ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAuto).ok());
-    const at::Tensor bf16 = ScaledDotProductAttention(q.to(at::kBFloat16), k.to(at::kBFloat16),
-                                                      v.to(at::kBFloat16));
-    EXPECT_LE(MeanRelativeError(bf16.to(at::kFloat), exact), 0.05);
+    const at::Tensor bf16 = ScaledDotProductAttention(qb, kb, vb);
+    EXPECT_TRUE(at::equal(bf16, chosen_bf16));
+    EXPECT_LE(scaled_error(bf16), 0.02);
     const at::Tensor f32 = ScaledDotProductAttention(q, k, v);
     EXPECT_EQ(f32.scalar_type(), at::kFloat);
+    EXPECT_TRUE(at::equal(f32, chosen_f32));
     EXPECT_LE(MaxRelativeError(f32, exact), 1e-4);
     ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kMath).ok());
     EXPECT_LE(MaxRelativeError(ScaledDotProductAttention(q, k, v), exact), 1e-6);
@@ -361,8 +375,9 @@ TEST(CudaAttention, AutoBackendFollowsEachCallsDtype) {
 }
 
 // The three heads on three streams compute what they compute one after the other (the same
-// kernels on the same inputs), eager and inside a captured graph; the switch starts as
-// COLON3R_CONCURRENT_HEADS says.
+// kernels on the same inputs), eager and inside a captured graph, and many forwards in a row stay
+// within the memory of a few (the side streams are the same on every call); the switch starts as
+// COLON3R_CONCURRENT_HEADS says (off when unset).
 TEST(CudaHeads, ConcurrentHeadsEqualTheSerialOrder) {
   if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
   const at::Device cuda(at::kCUDA);
@@ -392,6 +407,16 @@ TEST(CudaHeads, ConcurrentHeadsEqualTheSerialOrder) {
     EXPECT_LE(MaxRelativeError(replayed->world_points, serial->world_points), 1e-5);
     EXPECT_LE(MaxRelativeError(replayed->pose_enc, serial->pose_enc), 1e-5);
   }
+  // Many eager forwards in a row: the caching allocator's reserve stays that of a few (a fresh
+  // pool stream per call had kept a cached copy of the heads' memory on each of 32 streams).
+  const at::Tensor images = RandomImages(5, 224, 280, cuda);
+  for (int i = 0; i < 3; ++i) ASSERT_TRUE(model->Forward(images, options).ok());
+  CudaSynchronize();
+  CudaResetPeakMemory();
+  const int64_t reserved_after_three = CudaPeakReservedBytes();
+  for (int i = 0; i < 40; ++i) ASSERT_TRUE(model->Forward(images, options).ok());
+  CudaSynchronize();
+  EXPECT_LE(CudaPeakReservedBytes(), reserved_after_three + reserved_after_three / 4 + (64 << 20));
   SetConcurrentHeads(before);
 }
 
@@ -401,7 +426,8 @@ TEST(ConcurrentHeadsSwitchDeathTest, StartsAsTheEnvironmentSays) {
     setenv("COLON3R_CONCURRENT_HEADS", value, 1);
     std::exit(ConcurrentHeadsEnabled() ? 1 : 2);
   };
-  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(2), "");  // off until measured
+  EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
   EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
   EXPECT_DEATH(starts("maybe"), "COLON3R_CONCURRENT_HEADS=\"maybe\": expected on, off, 1 or 0");
 }

@@ -11,8 +11,8 @@
 #            run.activation_checkpointing (the student card's peak memory); COLON3R_BENCH_UPDATES
 #            picks variants (default: small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt);
 #   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the three
-#            heads one after the other (COLON3R_CONCURRENT_HEADS=off): predict's rows have them
-#            on three streams, the difference is their gain;
+#            heads on three CUDA streams (COLON3R_CONCURRENT_HEADS=on; off by default until
+#            measured): predict's rows run them one after the other, the difference is the gain;
 #   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
 #            RoPE kernel on and off (its gain, and its error against float32), then the
 #            aggregator alone (no head): the heads are the difference;
@@ -38,9 +38,9 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
         --iters "$ITERS" --warmup 3 --json "$R/bench-predict.json" | tee "$R/bench-predict.md"
       ;;
     heads)
-      COLON3R_CONCURRENT_HEADS=off "$BIN" bench-predict --config vggt_1b --frames 1,8,32 \
+      COLON3R_CONCURRENT_HEADS=on "$BIN" bench-predict --config vggt_1b --frames 1,8,32 \
         --device cuda --precision bf16-heads --attention auto --graph --iters "$ITERS" \
-        --warmup 3 --json "$R/bench-heads-serial.json" | tee "$R/bench-heads-serial.md"
+        --warmup 3 --json "$R/bench-heads-concurrent.json" | tee "$R/bench-heads-concurrent.md"
       ;;
     split)
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \

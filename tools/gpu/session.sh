@@ -4,7 +4,7 @@
 # time that is left (a step that overruns is killed, the next one still runs), so one call always
 # brings back what it could measure. Logs and tables land under $OUT/<step>.
 #   COLON3R_SESSION_STEPS  steps in order (default: "gtest predict heads reliability update": the
-#       GPU tests, the forward with attention auto and the heads on three streams, then serial, the
+#       GPU tests, the forward with attention auto, then with the heads on three streams, the
 #       reliability and the update with their operator census): gtest = the GPU tests of model_test
 #       named by COLON3R_SESSION_GTEST (default *Cuda*:*Fused*:*Concurrent*: bf16 paths, graph
 #       replay, cuDNN / auto attention, the concurrent heads, the fused kernel against the

@@ -21,9 +21,9 @@
 
 namespace colon3r::model {
 
-bool OnOffFromEnvironment(const char* name) {
+bool OnOffFromEnvironment(const char* name, bool unset) {
   const char* env = std::getenv(name);
-  if (env == nullptr || *env == '\0') return true;
+  if (env == nullptr || *env == '\0') return unset;
   const std::string value(env);
   if (value == "1" || value == "on") return true;
   if (value == "0" || value == "off") return false;
@@ -36,7 +36,9 @@ namespace {
 // The switch's start value: on, unless COLON3R_FUSED_QK_NORM_ROPE says otherwise. The variable
 // reaches every process of a run (the services inherit it), so a kernel that misbehaves on some
 // GPU can be switched off without a rebuild.
-bool FusedQkNormRopeDefault() { return OnOffFromEnvironment("COLON3R_FUSED_QK_NORM_ROPE"); }
+bool FusedQkNormRopeDefault() {
+  return OnOffFromEnvironment("COLON3R_FUSED_QK_NORM_ROPE", /*unset=*/true);
+}
 
 // Read on first use (not at static initialisation, where a refusal could not be reported).
 std::atomic<bool>& FusedQkNormRopeSwitch() {

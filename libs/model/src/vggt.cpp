@@ -223,7 +223,9 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
 
 namespace {
 std::atomic<bool>& ConcurrentHeadsSwitch() {
-  static std::atomic<bool> enabled{OnOffFromEnvironment("COLON3R_CONCURRENT_HEADS")};
+  // Off until measured: the first GPU call ran its tests (equal to the serial order, eager and
+  // graph-replayed) but its benchmark ran out of memory before the stream fix (SideStream).
+  static std::atomic<bool> enabled{OnOffFromEnvironment("COLON3R_CONCURRENT_HEADS", false)};
   return enabled;
 }
 }  // namespace

@@ -15,6 +15,7 @@
 #endif
 
 #include <atomic>
+#include <map>
 #include <mutex>
 #include <utility>
 
@@ -92,21 +93,10 @@ SdpFlags AutoFlags(const at::Tensor& q) {
     f.efficient = true;
     return f;
   }
-#if COLON3R_TORCH_AT_LEAST(2, 3) && defined(COLON3R_WITH_CUDA)
-  static std::atomic<int> major_of[16] = {};
-  const int index = q.device().index();
-  if (index >= 0 && index < 16) {
-    int major = major_of[index].load();
-    if (major == 0) {
-      if (cudaDeviceGetAttribute(&major, cudaDevAttrComputeCapabilityMajor, index) != cudaSuccess) {
-        major = -1;
-      }
-      major_of[index].store(major);
-    }
-    if (major >= 9) {
-      f.cudnn = true;
-      return f;
-    }
+#if COLON3R_TORCH_AT_LEAST(2, 3)
+  if (CudaComputeCapabilityMajor(q.device().index()) >= 9) {
+    f.cudnn = true;
+    return f;
   }
 #endif
   f.flash = true;
@@ -264,16 +254,59 @@ void* CurrentCudaStream() {
   return nullptr;
 }
 
+int CudaComputeCapabilityMajor(int device) {
+#ifdef COLON3R_WITH_CUDA
+  if (!at::hasCUDA()) return -1;
+  if (device < 0) device = c10::cuda::current_device();
+  static std::mutex mutex;
+  static std::map<int, int> majors;  // per device, asked once
+  std::lock_guard<std::mutex> lock(mutex);
+  auto it = majors.find(device);
+  if (it == majors.end()) {
+    int major = -1;
+    if (cudaDeviceGetAttribute(&major, cudaDevAttrComputeCapabilityMajor, device) != cudaSuccess) {
+      major = -1;
+    }
+    it = majors.emplace(device, major).first;
+  }
+  return it->second;
+#else
+  (void)device;
+  return -1;
+#endif
+}
+
+#ifdef COLON3R_WITH_CUDA
+namespace {
+// RunConcurrently's side stream `i` of `device`: the same one on every call. The caching
+// allocator keeps freed blocks per stream; a fresh pool stream per call (LibTorch hands out 32 in
+// turn) left a cached copy of a branch's working set on each, 73 GiB reserved and then out of
+// memory after a benchmark's few hundred 8-frame forwards on an H100 (2026-12-23).
+c10::cuda::CUDAStream SideStream(c10::DeviceIndex device, size_t i) {
+  static std::mutex mutex;
+  static std::map<std::pair<int, size_t>, c10::cuda::CUDAStream> streams;
+  std::lock_guard<std::mutex> lock(mutex);
+  const std::pair<int, size_t> key(device, i);
+  auto it = streams.find(key);
+  if (it == streams.end()) {
+    it = streams.emplace(key, c10::cuda::getStreamFromPool(false, device)).first;
+  }
+  return it->second;
+}
+}  // namespace
+#endif
+
 void RunConcurrently(const at::Device& device, const std::vector<std::function<void()>>& branches) {
 #ifdef COLON3R_WITH_CUDA
   if (device.is_cuda() && branches.size() > 1) {
     const c10::cuda::CUDAGuard device_guard(device);
-    const c10::cuda::CUDAStream current = c10::cuda::getCurrentCUDAStream(device.index());
+    const c10::DeviceIndex index = c10::cuda::current_device();
+    const c10::cuda::CUDAStream current = c10::cuda::getCurrentCUDAStream(index);
     at::cuda::CUDAEvent fork;
     fork.record(current);
     std::vector<at::cuda::CUDAEvent> joins(branches.size());
     for (size_t i = 1; i < branches.size(); ++i) {
-      const c10::cuda::CUDAStream side = c10::cuda::getStreamFromPool(false, device.index());
+      const c10::cuda::CUDAStream side = SideStream(index, i);
       fork.block(side);
       {
         const c10::cuda::CUDAStreamGuard on_side(side);

@@ -121,8 +121,9 @@ class Vggt : public torch::nn::Module {
 
 // Without autograd on CUDA, Vggt::Forward runs its three heads (camera, depth, points) on three
 // streams at once (colon3r::RunConcurrently): each head alone leaves SMs idle at few frames. The
-// results are those of the serial order (no head reads another's output). On by default, or as
-// COLON3R_CONCURRENT_HEADS (on/off/1/0) says; process-wide, for the A/B and the GPU tests.
+// results are those of the serial order (no head reads another's output; GPU-tested on an H100,
+// eager and graph-replayed). Off by default until its gain is measured (PERF.md); on with
+// COLON3R_CONCURRENT_HEADS=on (or 1); process-wide, for the A/B and the GPU tests.
 void SetConcurrentHeads(bool enabled);
 bool ConcurrentHeadsEnabled();
 

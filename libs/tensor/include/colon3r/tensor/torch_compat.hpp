@@ -84,17 +84,21 @@ int64_t CudaPeakAllocatedBytes();
 int64_t CudaPeakReservedBytes();
 // "NVIDIA H100 80GB HBM3" or "" without CUDA.
 std::string CudaDeviceName();
+// The compute capability's major number of CUDA `device` (-1: the current one), e.g. 9 for an
+// H100 / H200; -1 without CUDA.
+int CudaComputeCapabilityMajor(int device = -1);
 // The current CUDA stream of the current device as a cudaStream_t (void* here, so that callers
 // need no CUDA header), for the project's own kernels; nullptr without CUDA.
 void* CurrentCudaStream();
 
 // Runs `branches` so that the device may execute them at once: on a CUDA `device` branch 0 on the
-// current stream and each other on a stream of LibTorch's pool, forked from the current stream
-// and joined back into it before returning (graph capture follows the same fork / join); on the
-// CPU, or with one branch, one after the other. The host enqueues them in turn (one thread), so
-// the gain is the device's: independent work that alone would leave SMs idle. Every tensor a
-// branch reads must stay alive until this returns (the join orders the later reuse of its
-// memory). A branch that throws leaves the others unrun.
+// current stream and branch i > 0 on side stream i of the device (taken from LibTorch's pool
+// once, the same on every call, so that the caching allocator caches its working set once),
+// forked from the current stream and joined back into it before returning (graph capture follows
+// the same fork / join); on the CPU, or with one branch, one after the other. The host enqueues
+// them in turn (one thread), so the gain is the device's: independent work that alone would leave
+// SMs idle. Every tensor a branch reads must stay alive until this returns (the join orders the
+// later reuse of its memory). A branch that throws leaves the others unrun.
 void RunConcurrently(const at::Device& device, const std::vector<std::function<void()>>& branches);
 
 // A CUDA graph of a fixed-shape computation (LibTorch's at::cuda::CUDAGraph). Capture runs
