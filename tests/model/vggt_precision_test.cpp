@@ -48,6 +48,21 @@ at::Tensor RandomImages(int64_t frames, int64_t height, int64_t width, at::Devic
   return at::rand({1, frames, 3, height, width}, generator, at::kFloat).to(device);
 }
 
+// The model's bf16-heads forward against its float32 forward under the attention backend set
+// now: within the bound of the other backends. Leaves `options` at bf16-heads; `depth` is the
+// bf16-heads depth.
+void ExpectBf16HeadsWithinBound(Vggt& model, const at::Tensor& images, VggtForwardOptions* options,
+                                at::Tensor* depth) {
+  auto reference = model.Forward(images, *options);
+  ASSERT_TRUE(reference.ok()) << reference.status().message();
+  ASSERT_TRUE(model.SetInferencePrecision(InferencePrecision::kBf16Heads, options).ok());
+  auto fast = model.Forward(images, *options);
+  ASSERT_TRUE(fast.ok()) << fast.status().message();
+  EXPECT_LE(MeanRelativeError(fast->depth, reference->depth), 0.05);
+  EXPECT_LE(MaxRelativeError(fast->pose_enc, reference->pose_enc), 0.05);
+  *depth = fast->depth;
+}
+
 TEST(InferencePrecision, NamesRoundTripAndUnknownIsRefused) {
   for (InferencePrecision p : {InferencePrecision::kFloat32, InferencePrecision::kAutocastBf16,
                                InferencePrecision::kBf16, InferencePrecision::kBf16Heads}) {
@@ -287,13 +302,8 @@ TEST(CudaAttention, CudnnBackendTakesBf16AndFloat32Calls) {
   const at::Tensor images = RandomImages(4, 224, 224, cuda);
   c10::NoGradGuard no_grad;
   VggtForwardOptions options;
-  auto reference = model->Forward(images, options);
-  ASSERT_TRUE(reference.ok()) << reference.status().message();
-  ASSERT_TRUE(model->SetInferencePrecision(InferencePrecision::kBf16Heads, &options).ok());
-  auto fast = model->Forward(images, options);
-  ASSERT_TRUE(fast.ok()) << fast.status().message();
-  EXPECT_LE(MeanRelativeError(fast->depth, reference->depth), 0.05);
-  EXPECT_LE(MaxRelativeError(fast->pose_enc, reference->pose_enc), 0.05);
+  at::Tensor depth;
+  ExpectBf16HeadsWithinBound(*model, images, &options, &depth);
   ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAll).ok());
 }
 
@@ -359,18 +369,13 @@ TEST(CudaAttention, AutoBackendFollowsEachCallsDtype) {
   const at::Tensor images = RandomImages(4, 224, 224, cuda);
   c10::NoGradGuard no_grad;
   VggtForwardOptions options;
-  auto reference = model->Forward(images, options);
-  ASSERT_TRUE(reference.ok()) << reference.status().message();
-  ASSERT_TRUE(model->SetInferencePrecision(InferencePrecision::kBf16Heads, &options).ok());
-  auto fast = model->Forward(images, options);
-  ASSERT_TRUE(fast.ok()) << fast.status().message();
-  EXPECT_LE(MeanRelativeError(fast->depth, reference->depth), 0.05);
-  EXPECT_LE(MaxRelativeError(fast->pose_enc, reference->pose_enc), 0.05);
+  at::Tensor depth;
+  ExpectBf16HeadsWithinBound(*model, images, &options, &depth);
   auto graph = VggtGraph::Capture(model, {1, 4, 3, 224, 224}, options);
   ASSERT_TRUE(graph.ok()) << graph.status().message();
   auto replayed = (*graph)->Run(images);
   ASSERT_TRUE(replayed.ok()) << replayed.status().message();
-  EXPECT_LE(MaxRelativeError(replayed->depth, fast->depth), 1e-5);
+  EXPECT_LE(MaxRelativeError(replayed->depth, depth), 1e-5);
   ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAll).ok());
 }
 

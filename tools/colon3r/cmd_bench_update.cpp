@@ -180,6 +180,40 @@ Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases, bool census =
   return OkStatus();
 }
 
+// The operator census of the extra update: a table on stdout, "census" and the host cost of one
+// eager op in `j`.
+void ReportCensus(const adaptation::AdaptationRun& run, const std::vector<OpCounts>& census,
+                  nlohmann::json& j) {
+  // Eager LibTorch pays a host cost per operator: ops x the cost of one small op on this host
+  // is the floor of the host's time (the device's is the bytes over its bandwidth).
+  const double op_us = run.device.is_cuda() ? EagerOpHostMicros() : -1.0;
+  char cost[32] = "n/a (CPU)";
+  if (op_us > 0) std::snprintf(cost, sizeof(cost), "%.1f us", op_us);
+  std::printf("\noperator census of one more update (OpCensus; one small eager CUDA op costs "
+              "%s on this host):\n\n| phase | ATen ops | device reads | autograd nodes | "
+              "input MB | host floor ms |\n|---|---|---|---|---|---|\n",
+              cost);
+  for (size_t i = 0; i < 4; ++i) {
+    const OpCounts& c = census[i];
+    const std::string floor =
+        op_us > 0 ? std::to_string(static_cast<int64_t>(c.top_level * op_us / 1000.0 + 0.5))
+                  : "-";
+    std::printf("| %s | %lld | %lld | %lld | %.1f | %s |\n", kPhaseNames[i],
+                static_cast<long long>(c.top_level), static_cast<long long>(c.syncs),
+                static_cast<long long>(c.backward_nodes), c.input_bytes / 1e6, floor.c_str());
+    nlohmann::json& e = j["census"][kPhaseNames[i]];
+    e = {{"ops", c.top_level}, {"ops_nested", c.all}, {"device_reads", c.syncs},
+         {"autograd_nodes", c.backward_nodes}, {"input_mb", c.input_bytes / 1e6}};
+    for (const auto& [name, count] : c.Top(12)) e["top"][name] = count;
+  }
+  std::printf("\nthe student step's most frequent operators:");
+  for (const auto& [name, count] : census[2].Top(8)) {
+    std::printf(" %s %lld,", name.c_str(), static_cast<long long>(count));
+  }
+  std::printf("\n");
+  j["eager_op_host_us"] = op_us;
+}
+
 // The table on stdout and, with --json, the same numbers in a file.
 Status Report(const Flags& flags, const config::Colon3rConfig& config, const Bench& b,
               const Phases& phases, long long updates, long long warmup, double seconds) {
@@ -225,36 +259,7 @@ Status Report(const Flags& flags, const config::Colon3rConfig& config, const Ben
                 "usable: the step then skips them and is faster)\n",
                 static_cast<long long>(phases.usable_maps), updates);
   }
-  if (phases.census.size() == 4) {
-    // Eager LibTorch pays a host cost per operator: ops x the cost of one small op on this host
-    // is the floor of the host's time (the device's is the bytes over its bandwidth).
-    const double op_us = run.device.is_cuda() ? EagerOpHostMicros() : -1.0;
-    char cost[32] = "n/a (CPU)";
-    if (op_us > 0) std::snprintf(cost, sizeof(cost), "%.1f us", op_us);
-    std::printf("\noperator census of one more update (OpCensus; one small eager CUDA op costs "
-                "%s on this host):\n\n| phase | ATen ops | device reads | autograd nodes | "
-                "input MB | host floor ms |\n|---|---|---|---|---|---|\n",
-                cost);
-    for (size_t i = 0; i < 4; ++i) {
-      const OpCounts& c = phases.census[i];
-      const std::string floor =
-          op_us > 0 ? std::to_string(static_cast<int64_t>(c.top_level * op_us / 1000.0 + 0.5))
-                    : "-";
-      std::printf("| %s | %lld | %lld | %lld | %.1f | %s |\n", kPhaseNames[i],
-                  static_cast<long long>(c.top_level), static_cast<long long>(c.syncs),
-                  static_cast<long long>(c.backward_nodes), c.input_bytes / 1e6, floor.c_str());
-      nlohmann::json& e = j["census"][kPhaseNames[i]];
-      e = {{"ops", c.top_level}, {"ops_nested", c.all}, {"device_reads", c.syncs},
-           {"autograd_nodes", c.backward_nodes}, {"input_mb", c.input_bytes / 1e6}};
-      for (const auto& [name, count] : c.Top(12)) e["top"][name] = count;
-    }
-    std::printf("\nthe student step's most frequent operators:");
-    for (const auto& [name, count] : phases.census[2].Top(8)) {
-      std::printf(" %s %lld,", name.c_str(), static_cast<long long>(count));
-    }
-    std::printf("\n");
-    j["eager_op_host_us"] = op_us;
-  }
+  if (phases.census.size() == 4) ReportCensus(run, phases.census, j);
   j["usable_teacher_maps"] = phases.usable_maps;
   j["updates_per_s"] = rate;
   j["student_resident_gib"] = b.student_bytes / gib;
