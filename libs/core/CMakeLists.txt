@@ -1,9 +1,10 @@
 # colon3r::core — Status/Result, CHECK, logging, configuration, flags, atomic files, safetensors,
+# the fast paths' environment switches,
 # total reads of outside JSON (json_fields.hpp).
 # No LibTorch: everything that needs at::Tensor lives in colon3r::tensor.
 colon3r_add_library(core
   SOURCES src/status.cpp src/check.cpp src/logging.cpp src/config.cpp src/flags.cpp
-          src/file_util.cpp src/json_fields.cpp src/safetensors.cpp src/cpu_kernels.cpp
+          src/file_util.cpp src/json_fields.cpp src/safetensors.cpp src/cpu_kernels.cpp src/switches.cpp
   PUBLIC_DEPS colon3r::idl_proto spdlog::spdlog protobuf::libprotobuf
               nlohmann_json::nlohmann_json)  # json_fields.hpp
 

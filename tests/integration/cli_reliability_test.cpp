@@ -195,7 +195,8 @@ TEST_F(CliReliabilityTest, RedactedReportHasNoFramePicturesAndRepeatTimesTheRuns
   EXPECT_EQ(times["runs_ms"].size(), 2u);
   EXPECT_EQ(times["pairs"], kFrames * (kFrames - 1));
   EXPECT_GT(times["median_ms"].get<double>(), 0.0);
-  EXPECT_THAT(r.output, HasSubstr("| cpu | 4 | 112x84 | 12 | 2 |"));
+  EXPECT_THAT(r.output, HasSubstr("| cpu | one pass | 4 | 112x84 | 12 | 2 |"));
+  EXPECT_EQ(times["pixel_terms"], "one pass");
   // The operator census of one more run: hundreds of ATen operators, no device read on the CPU,
   // the bytes of at least the 12 pairs' maps.
   EXPECT_THAT(r.output, HasSubstr("| census | ATen ops | device reads | input MB |"));

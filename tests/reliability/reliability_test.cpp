@@ -3,9 +3,11 @@
 #include <Eigen/Geometry>
 
 #include <cmath>
+#include <cstdlib>
 #include <limits>
 #include <memory>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "colon3r/geometry/depth.hpp"
@@ -676,6 +678,159 @@ TEST(Reliability, CudaMatchesCpu) {
   ASSERT_OK(rg);
   EXPECT_TRUE(at::allclose(rc->weights, rg->weights.cpu(), 1e-9, 1e-9));
   EXPECT_NEAR(rc->mean_weight, rg->mean_weight, 1e-9);
+}
+
+// ---- The one-pass pixel terms (pair_pixels.hpp) against the operator path ---------------------
+
+// Sets the process-wide switch for a scope.
+class FusedPairPixelsScope {
+ public:
+  explicit FusedPairPixelsScope(bool enabled) { SetFusedPairPixels(enabled); }
+  ~FusedPairPixelsScope() { SetFusedPairPixels(before_); }
+  FusedPairPixelsScope(const FusedPairPixelsScope&) = delete;
+  FusedPairPixelsScope& operator=(const FusedPairPixelsScope&) = delete;
+
+ private:
+  const bool before_ = FusedPairPixelsEnabled();
+};
+
+TeacherReliability TeacherOnPath(bool fused, const at::Tensor& images, const WindowGeometry& g) {
+  const FusedPairPixelsScope scope(fused);
+  auto result = ComputeTeacherReliability(images, g, {});
+  EXPECT_OK(result);
+  return std::move(result).value();
+}
+
+// `fused` equals `reference` within `tolerance`: the masks differ on at most `max_flips` pixels
+// (a tie that rounding decides); on the pixels both masks keep, every term within `tolerance`
+// and the transfer within `tolerance` relative; the pair terms within `tolerance` plus what the
+// flipped pixels can move them; every term 0 and the cycle error +inf where the mask is 0.
+void ExpectSamePairPixels(const TeacherReliability& fused, const TeacherReliability& reference,
+                          double tolerance, int64_t max_flips) {
+  ASSERT_EQ(fused.mask.sizes(), reference.mask.sizes());
+  const at::Tensor fm = fused.mask.cpu(), rm = reference.mask.cpu();
+  const int64_t flips = (fm != rm).sum().item<int64_t>();
+  EXPECT_LE(flips, max_flips);
+  ASSERT_GT(rm.sum().item<int64_t>(), rm.numel() / 10) << "too few valid transfers to compare";
+  const at::Tensor both = fm & rm;
+  const auto d = [](const at::Tensor& t) { return t.cpu().to(at::kDouble); };
+  const std::vector<std::tuple<std::string, at::Tensor, at::Tensor>> terms = {
+      {"eta_conf", fused.eta_conf, reference.eta_conf}, {"eta_dep", fused.eta_dep, reference.eta_dep},
+      {"eta_cyc", fused.eta_cyc, reference.eta_cyc},    {"eta_vis", fused.eta_vis, reference.eta_vis},
+      {"eta_app", fused.eta_app, reference.eta_app},    {"w_pix", fused.w_pix, reference.w_pix}};
+  for (const auto& [name, a, b] : terms) {
+    const at::Tensor diff = (d(a) - d(b)).abs().masked_select(both);
+    EXPECT_LE(diff.max().item<double>(), tolerance) << name;
+    EXPECT_EQ(d(a).masked_select(~fm).abs().max().item<double>(), 0.0) << name << " outside m";
+  }
+  const std::vector<std::tuple<std::string, at::Tensor, at::Tensor>> transfer = {
+      {"pixels u", fused.pixels.select(-1, 0), reference.pixels.select(-1, 0)},
+      {"pixels v", fused.pixels.select(-1, 1), reference.pixels.select(-1, 1)},
+      {"transferred_depth", fused.transferred_depth, reference.transferred_depth},
+      {"target_depth", fused.target_depth, reference.target_depth},
+      {"cycle_error", fused.cycle_error, reference.cycle_error}};
+  for (const auto& [name, a, b] : transfer) {
+    const at::Tensor x = d(a).masked_select(both), y = d(b).masked_select(both);
+    EXPECT_LE(((x - y).abs() / y.abs().clamp_min(1.0)).max().item<double>(), tolerance) << name;
+  }
+  EXPECT_TRUE(at::isinf(d(fused.cycle_error).masked_select(~fm)).all().item<bool>());
+  const double moved = static_cast<double>(flips) / static_cast<double>(fused.height * fused.width);
+  for (const auto& [name, a, b] :
+       std::vector<std::tuple<std::string, at::Tensor, at::Tensor>>{
+           {"coverage", fused.coverage, reference.coverage},
+           {"rho_geo", fused.rho_geo, reference.rho_geo},
+           {"w_pair", fused.w_pair, reference.w_pair}}) {
+    EXPECT_LE((d(a) - d(b)).abs().max().item<double>(), tolerance + 4 * moved) << name;
+  }
+}
+
+TEST(Reliability, FusedPixelTermsEqualTheOperatorPathInFloat64) {
+  // Noisy depth, a NaN depth, confidences and a specular patch: every branch of the kernel.
+  const MessyWindow m = Messy();
+  WindowGeometry g = m.window.Geometry();
+  g.depth_conf = m.conf;
+  const TeacherReliability fused = TeacherOnPath(true, m.window.images, g);
+  const TeacherReliability reference = TeacherOnPath(false, m.window.images, g);
+  ExpectSamePairPixels(fused, reference, 1e-10, /*max_flips=*/3);
+  // Without confidences (eta_conf = m) and on exact geometry.
+  const Window w = TiltedPlane(4);
+  ExpectSamePairPixels(TeacherOnPath(true, w.images, w.Geometry()),
+                       TeacherOnPath(false, w.images, w.Geometry()), 1e-10, 3);
+}
+
+TEST(Reliability, FusedPixelTermsEqualTheOperatorPathInFloat32) {
+  const MessyWindow m = Messy();
+  WindowGeometry g = m.window.Geometry();
+  g.depth = g.depth.to(at::kFloat);
+  g.depth_conf = m.conf.to(at::kFloat);
+  g.extrinsics = g.extrinsics.to(at::kFloat);
+  g.intrinsics = g.intrinsics.to(at::kFloat);
+  const at::Tensor images = m.window.images.to(at::kFloat);
+  const TeacherReliability fused = TeacherOnPath(true, images, g);
+  EXPECT_EQ(fused.w_pix.scalar_type(), at::kFloat);
+  ExpectSamePairPixels(fused, TeacherOnPath(false, images, g), 1e-4,
+                       /*max_flips=*/fused.mask.numel() / 1000);
+}
+
+TEST(Reliability, PinholeCameraOfAnotherFrameCountIsRefusedOnEitherPath) {
+  const Window w = TiltedPlane(3);
+  WindowGeometry g = w.Geometry();
+  for (const int64_t frames : {1, 2}) {
+    g.camera = std::make_shared<geometry::PinholeCameras>(
+        geometry::PinholeCameras::Create(Intrinsics(frames), kWidth, kHeight).value());
+    for (const bool fused : {true, false}) {
+      const FusedPairPixelsScope scope(fused);
+      EXPECT_THAT(ComputeTeacherReliability(w.images, g, {}).status(),
+                  StatusIs(StatusCode::kInvalidArgument,
+                           AllOf(HasSubstr("ComputeTeacherReliability"),
+                                 HasSubstr("intrinsics of " + std::to_string(frames) + " frames"),
+                                 HasSubstr("S=3"))))
+          << (fused ? "fused" : "operators");
+    }
+  }
+}
+
+// The switch's start value comes from COLON3R_FUSED_RELIABILITY, read on first use: each case
+// runs in a re-executed child, where nothing has read it yet.
+TEST(FusedPairPixelsSwitchDeathTest, StartsAsTheEnvironmentSays) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  auto starts = [](const char* value) {
+    setenv("COLON3R_FUSED_RELIABILITY", value, 1);
+    std::exit(FusedPairPixelsEnabled() ? 1 : 2);
+  };
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");  // on by default
+  EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
+  EXPECT_EXIT(starts("0"), ::testing::ExitedWithCode(2), "");
+  EXPECT_DEATH(starts("yes"), "COLON3R_FUSED_RELIABILITY=\"yes\": expected on, off, 1 or 0");
+}
+
+// The kernel against the operator path on the same GPU (float64: to rounding) and against the
+// CPU loop (float32: the kernel is built without fused multiply-add, so only exp / pow differ).
+TEST(Reliability, CudaFusedPixelTermsEqualTheOperatorPathAndTheCpuLoop) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const MessyWindow m = Messy();
+  WindowGeometry g = m.window.Geometry();
+  g.depth_conf = m.conf;
+  WindowGeometry gc = g;
+  gc.depth = g.depth.cuda();
+  gc.depth_conf = g.depth_conf.cuda();
+  gc.extrinsics = g.extrinsics.cuda();
+  const at::Tensor images = m.window.images.cuda();
+  const TeacherReliability fused = TeacherOnPath(true, images, gc);
+  EXPECT_TRUE(fused.w_pix.is_cuda());
+  ExpectSamePairPixels(fused, TeacherOnPath(false, images, gc), 1e-10, 3);
+  WindowGeometry g32 = g;
+  g32.depth = g.depth.to(at::kFloat);
+  g32.depth_conf = g.depth_conf.to(at::kFloat);
+  g32.extrinsics = g.extrinsics.to(at::kFloat);
+  g32.intrinsics = g.intrinsics.to(at::kFloat);
+  WindowGeometry gc32 = g32;
+  gc32.depth = g32.depth.cuda();
+  gc32.depth_conf = g32.depth_conf.cuda();
+  gc32.extrinsics = g32.extrinsics.cuda();
+  ExpectSamePairPixels(TeacherOnPath(true, images.to(at::kFloat), gc32),
+                       TeacherOnPath(true, m.window.images.to(at::kFloat), g32), 1e-5, 3);
 }
 
 TEST(Reliability, BadShapesAreInvalidArgumentNamingTheTensor) {

@@ -131,12 +131,15 @@ Status ReportTimes(const Flags& flags, const data::WindowTensors& window, const 
                    const std::vector<double>& ms, const OpCounts& census) {
   const double median = Percentile(ms, 0.5), p90 = Percentile(ms, 0.9);
   const int64_t pairs = window.frames() * (window.frames() - 1);
-  std::printf("| device | frames | size | pairs | runs | median ms | p90 ms |\n");
-  std::printf("|---|---|---|---|---|---|---|\n");
-  std::printf("| %s | %lld | %lldx%lld | %lld | %zu | %.2f | %.2f |\n", device.str().c_str(),
-              static_cast<long long>(window.frames()), static_cast<long long>(window.width()),
-              static_cast<long long>(window.height()), static_cast<long long>(pairs), ms.size(),
-              median, p90);
+  // The pixel terms' implementation (the window's camera is a pinhole one): one pass per
+  // (pair, pixel), or the tensor operators (COLON3R_FUSED_RELIABILITY=off).
+  const char* pixel_terms = reliability::FusedPairPixelsEnabled() ? "one pass" : "operators";
+  std::printf("| device | pixel terms | frames | size | pairs | runs | median ms | p90 ms |\n");
+  std::printf("|---|---|---|---|---|---|---|---|\n");
+  std::printf("| %s | %s | %lld | %lldx%lld | %lld | %zu | %.2f | %.2f |\n",
+              device.str().c_str(), pixel_terms, static_cast<long long>(window.frames()),
+              static_cast<long long>(window.width()), static_cast<long long>(window.height()),
+              static_cast<long long>(pairs), ms.size(), median, p90);
   // The operators of one more run: eager LibTorch pays a host cost per operator, and the device
   // reads at least the inputs' bytes (the floors of the two sides).
   const double op_us = device.is_cuda() ? EagerOpHostMicros() : -1.0;
@@ -156,7 +159,8 @@ Status ReportTimes(const Flags& flags, const data::WindowTensors& window, const 
   }
   std::printf("\n");
   if (!flags.Has("json")) return OkStatus();
-  nlohmann::json j = {{"device", device.str()}, {"frames", window.frames()},
+  nlohmann::json j = {{"device", device.str()}, {"pixel_terms", pixel_terms},
+                      {"frames", window.frames()},
                       {"width", window.width()}, {"height", window.height()},
                       {"pairs", pairs},         {"runs_ms", ms},
                       {"median_ms", median},     {"p90_ms", p90}};

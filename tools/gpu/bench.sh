@@ -12,11 +12,12 @@
 #            picks variants (default: small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt);
 #   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the three
 #            heads on three CUDA streams (COLON3R_CONCURRENT_HEADS=on; off by default until
-#            measured): predict's rows run them one after the other, the difference is the gain;
+#            measured), after the same rows with the heads one after the other: the A/B;
 #   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
 #            RoPE kernel on and off (its gain, and its error against float32), then the
 #            aggregator alone (no head): the heads are the difference;
-#   reliability  METHOD.md §5 reliability of one 8-frame 518 x 518 window (56 pairs), CUDA and CPU;
+#   reliability  METHOD.md §5 reliability of one 8-frame 518 x 518 window (56 pairs), CUDA (the
+#            one-pass pixel terms, then the operator path: COLON3R_FUSED_RELIABILITY=off) and CPU;
 #   ceiling  tools/gpu/block_ceiling.py: one VGGT block's operators in PyTorch at the same shapes.
 # COLON3R_BENCH_PARTS="predict update" selects parts (default: all); COLON3R_BENCH_ITERS the timed runs;
 # COLON3R_BENCH_PRECISIONS / COLON3R_BENCH_ATTENTION narrow predict's matrix (a call's time is short).
@@ -38,6 +39,10 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
         --iters "$ITERS" --warmup 3 --json "$R/bench-predict.json" | tee "$R/bench-predict.md"
       ;;
     heads)
+      # The A/B in one part: the heads one after the other, then on three streams.
+      COLON3R_CONCURRENT_HEADS=off "$BIN" bench-predict --config vggt_1b --frames 1,8,32 \
+        --device cuda --precision bf16-heads --attention auto --graph --iters "$ITERS" \
+        --warmup 3 --json "$R/bench-heads-serial.json" | tee "$R/bench-heads-serial.md"
       COLON3R_CONCURRENT_HEADS=on "$BIN" bench-predict --config vggt_1b --frames 1,8,32 \
         --device cuda --precision bf16-heads --attention auto --graph --iters "$ITERS" \
         --warmup 3 --json "$R/bench-heads-concurrent.json" | tee "$R/bench-heads-concurrent.md"
@@ -56,6 +61,11 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
       "$BIN" reliability --data "$D/data/rel" --image-size 518 --device cuda --repeat "$ITERS" \
         --out "$D/rel-cuda" --json "$R/bench-reliability-cuda.json" | grep '^|' |
         tee "$R/bench-reliability.md"
+      # The A/B of the one-pass pixel terms: the same window on the operator path.
+      echo "operator path (COLON3R_FUSED_RELIABILITY=off):" | tee -a "$R/bench-reliability.md"
+      COLON3R_FUSED_RELIABILITY=off "$BIN" reliability --data "$D/data/rel" --image-size 518 \
+        --device cuda --repeat "$ITERS" --out "$D/rel-cuda-ops" \
+        --json "$R/bench-reliability-cuda-ops.json" | grep '^|' | tee -a "$R/bench-reliability.md"
       "$BIN" reliability --data "$D/data/rel" --image-size 518 --device cpu --repeat 2 \
         --out "$D/rel-cpu" --json "$R/bench-reliability-cpu.json" | grep '^| cpu' |
         tee -a "$R/bench-reliability.md"

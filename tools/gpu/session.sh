@@ -5,19 +5,24 @@
 # brings back what it could measure. Logs and tables land under $OUT/<step>.
 #   COLON3R_SESSION_STEPS  steps in order (default: "gtest predict heads reliability update": the
 #       GPU tests, the forward with attention auto, then with the heads on three streams, the
-#       reliability and the update with their operator census): gtest = the GPU tests of model_test
-#       named by COLON3R_SESSION_GTEST (default *Cuda*:*Fused*:*Concurrent*: bf16 paths, graph
-#       replay, cuDNN / auto attention, the concurrent heads, the fused kernel against the
-#       operator path); probe = tools/gpu/services_probe.sh; paper = the GPU test
-#       of configs/paper.pbtxt (three updates at 518 px, time and peak memory); profile = Kineto
-#       traces of the 8-frame VGGT-1B forward (fused kernel on and off, COLON3R_PROFILE_FUSED) and
-#       of the reliability of one 8-frame 518 x 518 window (tools/bench/vggt_profile, built in this
-#       step, its build allowed to fail alone) summarised per kernel family
-#       (tools/gpu/trace_summary.py);
-#       any other = that part of tools/gpu/bench.sh (predict, split, update, reliability,
-#       ceiling). Only the binaries the steps need are built (the services for probe,
-#       integration_test for paper). When the gtest step fails, the later steps run without the fast path whose test failed
-#       (COLON3R_FUSED_QK_NORM_ROPE=off, COLON3R_CONCURRENT_HEADS=off)
+#       reliability and the update with their operator census):
+#       gtest = the GPU tests of model_test named by COLON3R_SESSION_GTEST (default
+#       *Cuda*:*Fused*:*Concurrent*: bf16 paths, graph replay, cuDNN / auto attention, the
+#       concurrent heads, the fused kernel against the operator path), then of tensor_test (the
+#       stream fork / join, the census) and of reliability_test (the CUDA reliability, the
+#       one-pass pixel-term kernel);
+#       probe = tools/gpu/services_probe.sh; paper = the GPU test of configs/paper.pbtxt (three
+#       updates at 518 px, time and peak memory);
+#       profile = Kineto traces of the 8-frame VGGT-1B forward (fused kernel on and off:
+#       COLON3R_PROFILE_FUSED; "none" traces only the reliability) and of the reliability of one
+#       8-frame 518 x 518 window (tools/bench/vggt_profile, built in this step, its build allowed
+#       to fail alone) summarised per kernel family (tools/gpu/trace_summary.py);
+#       any other = that part of tools/gpu/bench.sh (predict, heads, split, update, reliability,
+#       ceiling).
+#       Only the binaries the steps need are built (the services for probe, integration_test for
+#       paper). When the gtest step fails, the later steps run without the fast path whose test
+#       failed (COLON3R_FUSED_QK_NORM_ROPE=off, COLON3R_CONCURRENT_HEADS=off,
+#       COLON3R_FUSED_RELIABILITY=off).
 #   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin);
 #       each step also has its own cap (gtest 90 s, probe 170 s, paper 240 s, others 200 s)
 set -uo pipefail
@@ -40,7 +45,7 @@ trap pack EXIT
 L=$PWD/.deps/root/usr/lib/x86_64-linux-gnu
 STEPS=${COLON3R_SESSION_STEPS:-gtest predict heads reliability update}
 # Only what the steps run is built (the whole tree took 378 s of a 600 s call on an H100 host).
-targets="colon3r model_test tensor_test"
+targets="colon3r model_test tensor_test reliability_test"
 case " $STEPS " in *" probe "*)
   targets="$targets colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper" ;;
 esac
@@ -66,16 +71,19 @@ for step in $STEPS; do
     timeout -k 5 "$left" "$B/model_test" --gtest_filter="${COLON3R_SESSION_GTEST:-*Cuda*:*Fused*:*Concurrent*}" \
       --gtest_brief=1 > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log" &&
       timeout -k 5 60 "$B/tensor_test" --gtest_filter='RunConcurrently.*:OpCensus.*' \
+        --gtest_brief=1 >> "$OUT/$step/table.md" 2>> "$OUT/$step/stderr.log" &&
+      timeout -k 5 60 "$B/reliability_test" --gtest_filter='*Cuda*:*Fused*' \
         --gtest_brief=1 >> "$OUT/$step/table.md" 2>> "$OUT/$step/stderr.log"
   elif [ "$step" = profile ]; then
     B=${COLON3R_BUILD_DIR:-build-gpu}
     {
       timeout -k 5 "$left" cmake --build "$B" --target vggt_profile > "$OUT/$step/build.log" 2>&1 &&
-        for f in $(case "${COLON3R_FUSED_QK_NORM_ROPE:-on}" in off|0) echo off ;; *) echo "${COLON3R_PROFILE_FUSED:-on off}" ;; esac); do
+        { for f in $(case "${COLON3R_FUSED_QK_NORM_ROPE:-on}" in off|0) echo off ;; *) echo "${COLON3R_PROFILE_FUSED:-on off}" ;; esac); do
+          [ "$f" = none ] && continue
           timeout -k 5 "$left" "$B/bin/vggt_profile" --frames 8 --fused "$f" --out "/tmp/trace-$f.json" &&
             echo "### 8 frames, bf16-heads, fused q/k norm + RoPE $f" && echo &&
             python3 tools/gpu/trace_summary.py "/tmp/trace-$f.json" 2 --top 20 && echo
-        done
+        done; true; } &&
         timeout -k 5 "$left" "$B/bin/vggt_profile" --workload reliability --frames 8 --size 518 \
           --repeat 3 --out /tmp/trace-reliability.json &&
           echo "### reliability of one 8-frame 518 x 518 window (56 pairs), per run" && echo &&
@@ -97,9 +105,10 @@ for step in $STEPS; do
   # failed, the heads one after the other when a stream test failed, both when unsure.
   if [ "$step" = gtest ] && [ "$rc" != 0 ]; then
     failed=$(grep '^\[  FAILED  \]' "$OUT/$step/table.md" || true)
-    if [ -z "$failed" ] || echo "$failed" | grep -q 'Fused'; then export COLON3R_FUSED_QK_NORM_ROPE=off; fi
+    if [ -z "$failed" ] || echo "$failed" | grep -q 'FusedQkNormRope'; then export COLON3R_FUSED_QK_NORM_ROPE=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'Heads\|RunConcurrently'; then export COLON3R_CONCURRENT_HEADS=off; fi
-    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=${COLON3R_FUSED_QK_NORM_ROPE:-on} COLON3R_CONCURRENT_HEADS=${COLON3R_CONCURRENT_HEADS:-on}"
+    if [ -z "$failed" ] || echo "$failed" | grep -q 'FusedPixelTerms'; then export COLON3R_FUSED_RELIABILITY=off; fi
+    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=${COLON3R_FUSED_QK_NORM_ROPE:-on} COLON3R_CONCURRENT_HEADS=${COLON3R_CONCURRENT_HEADS:-on} COLON3R_FUSED_RELIABILITY=${COLON3R_FUSED_RELIABILITY:-on}"
   fi
   cat "$OUT/$step/table.md"; tail -5 "$OUT/$step/stderr.log"
 done

@@ -8,28 +8,18 @@
 
 #include <atomic>
 #include <cmath>
-#include <cstdlib>
 #include <optional>
 #include <string>
 #include <utility>
 
 #include "colon3r/core/check.hpp"
+#include "colon3r/core/switches.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #ifdef COLON3R_WITH_CUDA
 #include "qk_norm_rope.hpp"
 #endif
 
 namespace colon3r::model {
-
-bool OnOffFromEnvironment(const char* name, bool unset) {
-  const char* env = std::getenv(name);
-  if (env == nullptr || *env == '\0') return unset;
-  const std::string value(env);
-  if (value == "1" || value == "on") return true;
-  if (value == "0" || value == "off") return false;
-  COLON3R_CHECK(false) << name << "=\"" << value << "\": expected on, off, 1 or 0";
-  return true;
-}
 
 namespace {
 

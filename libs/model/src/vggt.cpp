@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "colon3r/core/check.hpp"
+#include "colon3r/core/switches.hpp"
 #include "colon3r/geometry/pose_encoding.hpp"
 #include "colon3r/model/layers.hpp"
 #include "colon3r/tensor/torch_compat.hpp"

@@ -80,4 +80,51 @@ at::Tensor CycleError(const geometry::CrossViewTransfer& transfer, const at::Ten
   return at::where(ok, error, at::full_like(error, kInf));
 }
 
+Result<PairPixelTerms> OperatorPairPixels(const PairPixelInputs& in,
+                                          const ReliabilityOptions& options) {
+  const geometry::CameraModel& camera = *in.camera;
+  ASSIGN_OR_RETURN(const geometry::CrossViewTransfer transfer,
+                   geometry::TransferAllPairs(in.depth, in.extrinsics, camera,
+                                              static_cast<double>(options.border_px)));
+  const at::Tensor& src = in.pairs.src;
+  const at::Tensor& dst = in.pairs.dst;
+  PairPixelTerms out;
+  out.pixels = transfer.pixels;
+  out.transferred_depth = transfer.depth;
+  out.target_depth = geometry::SampleBilinear(in.depth.index_select(0, dst), transfer.pixels);
+  geometry::CrossViewMaskOptions mask_options;
+  mask_options.occlusion_ratio = options.occlusion_ratio;
+  mask_options.specular_luminance = options.specular_luminance;
+  mask_options.specular_saturation = options.specular_saturation;
+  const at::Tensor m = geometry::CrossViewMask(transfer, out.target_depth, in.rgb, mask_options);
+  out.mask = m;
+  const at::Tensor& d_tilde = transfer.depth;
+
+  const at::Tensor abs_error = (d_tilde - out.target_depth).abs();
+  out.eta_dep = UnitWhere(m, at::exp(-abs_error / (options.eta_dep_rel * d_tilde)));
+
+  out.cycle_error = CycleError(transfer, out.target_depth, m, in.extrinsics, camera);
+  const double sigma = options.eta_cyc_sigma_px;
+  out.eta_cyc = UnitWhere(m, at::exp(-out.cycle_error.pow(2) / (2.0 * sigma * sigma)));
+
+  if (in.conf.defined()) {
+    const int64_t s = in.conf.size(0);
+    out.eta_conf = UnitWhere(
+        m, (in.conf / (in.conf + in.conf_median.view({s, 1, 1}))).index_select(0, src));
+  } else {
+    out.eta_conf = m.to(in.depth.scalar_type());
+  }
+  out.eta_vis = UnitWhere(m, VisibilityCosine(in.points, in.normals, in.relative, src));
+
+  const at::Tensor grey_j = geometry::SampleBilinear(in.grey.index_select(0, dst), transfer.pixels);
+  out.eta_app =
+      UnitWhere(m, at::exp(-(in.grey.index_select(0, src) - grey_j).abs() / options.eta_app_scale));
+
+  out.w_pix = UnitWhere(
+      m, (out.eta_conf * out.eta_dep * out.eta_cyc * out.eta_vis * out.eta_app).pow(1.0 / 5.0));
+  out.consistent =
+      m & (abs_error / d_tilde < options.geo_depth_rel) & (out.cycle_error < options.geo_fb_px);
+  return out;
+}
+
 }  // namespace colon3r::reliability::internal

@@ -64,6 +64,15 @@ Result<const geometry::CameraModel*> CheckTeacherInputs(
                                   " pixels, teacher depth has shape " +
                                   internal::ShapeString(depth) + " (expected W x H to match)");
     }
+    // Every pair reads the intrinsics of both of its frames (Unproject / Project per frame).
+    const auto* pinhole = dynamic_cast<const geometry::PinholeCameras*>(teacher.camera.get());
+    if (pinhole != nullptr && pinhole->intrinsics().size(0) != s) {
+      return InvalidArgumentError(where + ": teacher camera '" + teacher.camera->Name() +
+                                  "' has intrinsics of " +
+                                  std::to_string(pinhole->intrinsics().size(0)) +
+                                  " frames, expected S=" + std::to_string(s) +
+                                  " (from teacher depth)");
+    }
     return teacher.camera.get();
   }
   if (!teacher.intrinsics.defined()) {
@@ -146,51 +155,39 @@ Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
   out.height = h;
   out.width = w;
 
-  // ---- Transfer and mask m (Eq. 7, Eq. 11) ----
-  auto transfer = geometry::TransferAllPairs(depth, extrinsics, *camera,
-                                             static_cast<double>(options.border_px));
-  if (!transfer.ok()) return transfer.status().WithContext(where);
-  const at::Tensor& src = transfer->pairs.src;
-  const at::Tensor& dst = transfer->pairs.dst;
-  const at::Tensor target_depth =
-      geometry::SampleBilinear(depth.index_select(0, dst), transfer->pixels);
-  geometry::CrossViewMaskOptions mask_options;
-  mask_options.occlusion_ratio = options.occlusion_ratio;
-  mask_options.specular_luminance = options.specular_luminance;
-  mask_options.specular_saturation = options.specular_saturation;
-  const at::Tensor m = geometry::CrossViewMask(*transfer, target_depth, rgb, mask_options);
-  const at::Tensor& d_tilde = transfer->depth;
-
-  // ---- Pixel terms ----
-  const at::Tensor depth_ok = at::isfinite(depth) & (depth > 0);
-  const at::Tensor abs_error = (d_tilde - target_depth).abs();
-  out.eta_dep = internal::UnitWhere(m, at::exp(-abs_error / (options.eta_dep_rel * d_tilde)));
-
-  out.cycle_error = internal::CycleError(*transfer, target_depth, m, extrinsics, *camera);
-  const double sigma = options.eta_cyc_sigma_px;
-  out.eta_cyc = internal::UnitWhere(m, at::exp(-out.cycle_error.pow(2) / (2.0 * sigma * sigma)));
-
-  if (conf.defined()) {
-    const at::Tensor median = internal::FrameMedian(conf, conf > 0).view({s, 1, 1});
-    out.eta_conf = internal::UnitWhere(m, (conf / (conf + median)).index_select(0, src));
-  } else {
-    out.eta_conf = m.to(opts.dtype());
-  }
-
-  const at::Tensor points = geometry::DepthToCameraPoints(
-      at::where(depth_ok, depth, at::full_like(depth, kNaN)), *camera);  // [S,H,W,3]
-  const at::Tensor relative =
-      geometry::RelativePose(extrinsics.index_select(0, src), extrinsics.index_select(0, dst));
-  out.eta_vis = internal::UnitWhere(
-      m, internal::VisibilityCosine(points, internal::SurfaceNormals(points), relative, src));
-
-  const at::Tensor grey = internal::Luminance(rgb);
-  const at::Tensor grey_j = geometry::SampleBilinear(grey.index_select(0, dst), transfer->pixels);
-  out.eta_app = internal::UnitWhere(
-      m, at::exp(-(grey.index_select(0, src) - grey_j).abs() / options.eta_app_scale));
-
-  out.w_pix = internal::UnitWhere(
-      m, (out.eta_conf * out.eta_dep * out.eta_cyc * out.eta_vis * out.eta_app).pow(1.0 / 5.0));
+  // ---- Pixel terms (Eq. 7, m, Eq. 11): one pass where it applies, else the operators ----
+  internal::PairPixelInputs in;
+  in.depth = depth;
+  in.depth_ok = at::isfinite(depth) & (depth > 0);
+  in.conf = conf;
+  if (conf.defined()) in.conf_median = internal::FrameMedian(conf, conf > 0);
+  in.rgb = rgb;
+  in.grey = internal::Luminance(rgb);
+  in.extrinsics = extrinsics;
+  in.points = geometry::DepthToCameraPoints(
+      at::where(in.depth_ok, depth, at::full_like(depth, kNaN)), *camera);  // [S,H,W,3]
+  in.normals = internal::SurfaceNormals(in.points);
+  in.pairs = geometry::AllDirectedPairs(s);
+  in.pairs.src = in.pairs.src.to(opts.device());
+  in.pairs.dst = in.pairs.dst.to(opts.device());
+  in.relative = geometry::RelativePose(extrinsics.index_select(0, in.pairs.src),
+                                       extrinsics.index_select(0, in.pairs.dst));
+  in.camera = camera;
+  auto terms = internal::FusedPairPixelsApply(in) ? internal::FusedPairPixels(in, options)
+                                                  : internal::OperatorPairPixels(in, options);
+  if (!terms.ok()) return terms.status().WithContext(where);
+  const at::Tensor& m = terms->mask;
+  const at::Tensor& depth_ok = in.depth_ok;
+  const at::Tensor& grey = in.grey;
+  const at::Tensor& relative = in.relative;
+  const at::Tensor& src = in.pairs.src;
+  out.eta_conf = terms->eta_conf;
+  out.eta_dep = terms->eta_dep;
+  out.eta_cyc = terms->eta_cyc;
+  out.eta_vis = terms->eta_vis;
+  out.eta_app = terms->eta_app;
+  out.w_pix = terms->w_pix;
+  out.cycle_error = terms->cycle_error;
 
   // ---- Pair terms (Eq. 10) ----
   const int64_t p = src.size(0);
@@ -208,8 +205,7 @@ Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
       all_pairs, at::exp(-(out.translation / out.median_depth.index_select(0, src)) /
                          options.motion_translation_scale) *
                      at::exp(-out.rotation_deg / options.motion_rotation_deg));
-  const at::Tensor consistent =
-      m & (abs_error / d_tilde < options.geo_depth_rel) & (out.cycle_error < options.geo_fb_px);
+  const at::Tensor& consistent = terms->consistent;
   const at::Tensor valid_count = m.sum({1, 2}).to(opts.dtype());
   out.rho_geo = internal::UnitWhere(
       valid_count > 0, consistent.sum({1, 2}).to(opts.dtype()) / valid_count.clamp_min(1.0));
@@ -228,11 +224,11 @@ Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
   out.teacher_invalid_reason = TeacherInvalidReason(depth_ok, conf, extrinsics);
   out.teacher_valid = out.teacher_invalid_reason.empty();
 
-  out.pixels = transfer->pixels;
-  out.transferred_depth = transfer->depth;
-  out.target_depth = target_depth;
+  out.pixels = terms->pixels;
+  out.transferred_depth = terms->transferred_depth;
+  out.target_depth = terms->target_depth;
   out.mask = m;
-  out.pairs = transfer->pairs;
+  out.pairs = in.pairs;
   return out;
 }
 

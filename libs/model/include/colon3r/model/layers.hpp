@@ -194,10 +194,6 @@ class Rope2D {
 void SetFusedQkNormRope(bool enabled);
 bool FusedQkNormRopeEnabled();
 
-// The start value of a process-wide on / off switch from environment variable `name`: `unset`
-// when unset or empty, "on"/"1" or "off"/"0"; any other value is refused at once (COLON3R_CHECK).
-bool OnOffFromEnvironment(const char* name, bool unset);
-
 // Multi-head self-attention (§3.4): qkv Linear (outputs [q|k|v], head-major), optional QK
 // LayerNorm (eps 1e-5) on each head vector, optional RoPE after it, softmax(q k^T/sqrt(d)) v
 // (colon3r::ScaledDotProductAttention), heads concatenated, proj Linear.

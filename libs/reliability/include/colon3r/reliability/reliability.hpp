@@ -18,8 +18,13 @@
 //
 // Concrete choices where METHOD.md leaves room: a "valid transfer" (coverage, rho_geo) is a pixel
 // with m = 1; the forward-backward error of rho_geo is the cycle error e of eta_cyc; medians are
-// LibTorch's nanmedian (the lower middle value for an even count). Everything is vectorised over
-// the P pairs; peak memory is a few [P,H,W,3] tensors of the working dtype.
+// LibTorch's nanmedian (the lower middle value for an even count).
+//
+// Two implementations of the per-pair pixel terms give the same result to rounding: for pinhole
+// cameras in float32 / float64, one pass per (pair, pixel) (a CUDA kernel, or a CPU loop over
+// at::parallel_for's threads) that writes each output once; for every other camera model (and
+// with SetFusedPairPixels(false)), tensor operators vectorised over the P pairs, whose peak
+// memory is a few [P,H,W,3] tensors of the working dtype.
 #pragma once
 
 #include <ATen/ATen.h>
@@ -123,6 +128,11 @@ struct Reliability {
   // The teacher's terms plus ("w", weights).
   NamedTensors NamedTerms() const;
 };
+
+// The one-pass pixel terms (see the top of this file): on by default, or as
+// COLON3R_FUSED_RELIABILITY (on/off/1/0) says; process-wide, thread-safe (A/B benchmarks, tests).
+void SetFusedPairPixels(bool enabled);
+bool FusedPairPixelsEnabled();
 
 // Teacher-only part of §5 for one window.
 //   images  [S,3,H,W] RGB in [0,1] (floating point)
