@@ -425,6 +425,52 @@ TEST(CudaHeads, ConcurrentHeadsEqualTheSerialOrder) {
   SetConcurrentHeads(before);
 }
 
+// The bf16 heads with channels-last token maps: within the bf16 bound of float32, equal to the
+// contiguous layout up to the convolution algorithms, and graph replay equal to eager.
+TEST(CudaHeads, ChannelsLastHeadsStayWithinTheBf16Bound) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const at::Device cuda(at::kCUDA);
+  const bool before = ChannelsLastHeadsEnabled();
+  const std::shared_ptr<Vggt> model = SmallModel(cuda);
+  c10::NoGradGuard no_grad;
+  for (const int64_t frames : {1, 5}) {
+    SCOPED_TRACE(frames);
+    const at::Tensor images = RandomImages(frames, 224, 280, cuda);
+    VggtForwardOptions options;
+    SetChannelsLastHeads(true);
+    at::Tensor depth;
+    if (frames == 1) ExpectBf16HeadsWithinBound(*model, images, &options, &depth);
+    ASSERT_TRUE(model->SetInferencePrecision(InferencePrecision::kBf16Heads, &options).ok());
+    auto channels_last = model->Forward(images, options);
+    ASSERT_TRUE(channels_last.ok()) << channels_last.status().message();
+    SetChannelsLastHeads(false);
+    auto contiguous = model->Forward(images, options);
+    ASSERT_TRUE(contiguous.ok()) << contiguous.status().message();
+    EXPECT_LE(MeanRelativeError(channels_last->depth, contiguous->depth), 0.01);
+    EXPECT_LE(MaxRelativeError(channels_last->world_points, contiguous->world_points), 0.02);
+    SetChannelsLastHeads(true);
+    auto graph = VggtGraph::Capture(model, {1, frames, 3, 224, 280}, options);
+    ASSERT_TRUE(graph.ok()) << graph.status().message();
+    auto replayed = (*graph)->Run(images);
+    ASSERT_TRUE(replayed.ok()) << replayed.status().message();
+    EXPECT_LE(MaxRelativeError(replayed->depth, channels_last->depth), 1e-5);
+    EXPECT_LE(MaxRelativeError(replayed->world_points, channels_last->world_points), 1e-5);
+  }
+  SetChannelsLastHeads(before);
+}
+
+TEST(ChannelsLastHeadsSwitchDeathTest, StartsAsTheEnvironmentSays) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  auto starts = [](const char* value) {
+    setenv("COLON3R_CHANNELS_LAST_HEADS", value, 1);
+    std::exit(ChannelsLastHeadsEnabled() ? 1 : 2);
+  };
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(2), "");  // off until measured
+  EXPECT_EXIT(starts("1"), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("0"), ::testing::ExitedWithCode(2), "");
+  EXPECT_DEATH(starts("nhwc"), "COLON3R_CHANNELS_LAST_HEADS=\"nhwc\": expected on, off, 1 or 0");
+}
+
 TEST(ConcurrentHeadsSwitchDeathTest, StartsAsTheEnvironmentSays) {
   GTEST_FLAG_SET(death_test_style, "threadsafe");
   auto starts = [](const char* value) {

@@ -56,6 +56,33 @@ TEST(Vggt, DptHeadChunksOfEightFramesEqualOnePass) {
   EXPECT_LE(MaxRelativeError(all.confidence.slice(1, 7, 10), tail.confidence), 1e-12);
 }
 
+// The channels-last heads (inference only) compute the contiguous layout's values; with
+// autograd on they are left out (the training path keeps its layout).
+TEST(Vggt, ChannelsLastHeadsEqualTheContiguousLayout) {
+  auto model = TinyFloat64Model();
+  const bool before = ChannelsLastHeadsEnabled();
+  colon3r::ManualSeedCpu(5);
+  const at::Tensor images = at::rand({1, 3, 3, 28, 42}, at::kDouble);
+  VggtOutput contiguous, channels_last;
+  {
+    c10::NoGradGuard no_grad;
+    SetChannelsLastHeads(false);
+    ASSERT_OK_AND_ASSIGN(contiguous, model->Forward(images));
+    SetChannelsLastHeads(true);
+    ASSERT_OK_AND_ASSIGN(channels_last, model->Forward(images));
+  }
+  EXPECT_LE(MaxRelativeError(channels_last.depth, contiguous.depth), 1e-12);
+  EXPECT_LE(MaxRelativeError(channels_last.depth_conf, contiguous.depth_conf), 1e-12);
+  EXPECT_LE(MaxRelativeError(channels_last.world_points, contiguous.world_points), 1e-12);
+  EXPECT_LE(MaxRelativeError(channels_last.world_points_conf, contiguous.world_points_conf),
+            1e-12);
+  // Training: the switch does not apply (gradients flow as before).
+  ASSERT_OK_AND_ASSIGN(VggtOutput trained, model->Forward(images));
+  EXPECT_TRUE(trained.depth.requires_grad());
+  EXPECT_LE(MaxRelativeError(trained.depth, contiguous.depth), 1e-12);
+  SetChannelsLastHeads(before);
+}
+
 TEST(Vggt, ForwardRejectsImagesOutsideTheInputContract) {
   auto model = TinyFloat64Model();
   c10::NoGradGuard no_grad;

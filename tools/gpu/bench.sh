@@ -10,9 +10,10 @@
 #            in bf16 autocast (run.precision); VGGT-1B's bf16 once more with
 #            run.activation_checkpointing (the student card's peak memory); COLON3R_BENCH_UPDATES
 #            picks variants (default: small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt);
-#   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the three
-#            heads on three CUDA streams (COLON3R_CONCURRENT_HEADS=on; off by default until
-#            measured), after the same rows with the heads one after the other: the A/B;
+#   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the heads'
+#            two switches (off by default until measured) off, then the three heads on three
+#            CUDA streams (COLON3R_CONCURRENT_HEADS), channels-last token maps in the DPT heads
+#            (COLON3R_CHANNELS_LAST_HEADS), both: the A/B;
 #   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
 #            RoPE kernel on and off (its gain, and its error against float32), then the
 #            aggregator alone (no head): the heads are the difference;
@@ -39,13 +40,20 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
         --iters "$ITERS" --warmup 3 --json "$R/bench-predict.json" | tee "$R/bench-predict.md"
       ;;
     heads)
-      # The A/B in one part: the heads one after the other, then on three streams.
-      COLON3R_CONCURRENT_HEADS=off "$BIN" bench-predict --config vggt_1b --frames 1,8,32 \
-        --device cuda --precision bf16-heads --attention auto --graph --iters "$ITERS" \
-        --warmup 3 --json "$R/bench-heads-serial.json" | tee "$R/bench-heads-serial.md"
-      COLON3R_CONCURRENT_HEADS=on "$BIN" bench-predict --config vggt_1b --frames 1,8,32 \
-        --device cuda --precision bf16-heads --attention auto --graph --iters "$ITERS" \
-        --warmup 3 --json "$R/bench-heads-concurrent.json" | tee "$R/bench-heads-concurrent.md"
+      # The A/B of the heads' two switches in one part: one after the other (both off), on three
+      # streams, with channels-last token maps, both.
+      # A switch set to off beforehand (a failed GPU test, tools/gpu/session.sh) stays off.
+      for combo in "off off" "on off" "off on" "on on"; do
+        set -- $combo
+        if { [ "$1" = on ] && [ "${COLON3R_CONCURRENT_HEADS:-}" = off ]; } ||
+           { [ "$2" = on ] && [ "${COLON3R_CHANNELS_LAST_HEADS:-}" = off ]; }; then
+          echo "heads: $combo skipped (switched off)"; continue
+        fi
+        echo "heads: COLON3R_CONCURRENT_HEADS=$1 COLON3R_CHANNELS_LAST_HEADS=$2"
+        COLON3R_CONCURRENT_HEADS=$1 COLON3R_CHANNELS_LAST_HEADS=$2 "$BIN" bench-predict \
+          --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads --attention auto \
+          --graph --iters "$ITERS" --warmup 3 --json "$R/bench-heads-$1-$2.json"
+      done | tee "$R/bench-heads.md"
       ;;
     split)
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \

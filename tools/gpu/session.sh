@@ -22,7 +22,7 @@
 #       Only the binaries the steps need are built (the services for probe, integration_test for
 #       paper). When the gtest step fails, the later steps run without the fast path whose test
 #       failed (COLON3R_FUSED_QK_NORM_ROPE=off, COLON3R_CONCURRENT_HEADS=off,
-#       COLON3R_FUSED_RELIABILITY=off).
+#       COLON3R_FUSED_RELIABILITY=off, COLON3R_CHANNELS_LAST_HEADS=off).
 #   COLON3R_SESSION_S      seconds for the whole call (default 570: the device's 600 s less margin);
 #       each step also has its own cap (gtest 90 s, probe 170 s, paper 240 s, others 200 s)
 set -uo pipefail
@@ -108,7 +108,8 @@ for step in $STEPS; do
     if [ -z "$failed" ] || echo "$failed" | grep -q 'FusedQkNormRope'; then export COLON3R_FUSED_QK_NORM_ROPE=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'Heads\|RunConcurrently'; then export COLON3R_CONCURRENT_HEADS=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'FusedPixelTerms'; then export COLON3R_FUSED_RELIABILITY=off; fi
-    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=${COLON3R_FUSED_QK_NORM_ROPE:-on} COLON3R_CONCURRENT_HEADS=${COLON3R_CONCURRENT_HEADS:-on} COLON3R_FUSED_RELIABILITY=${COLON3R_FUSED_RELIABILITY:-on}"
+    if [ -z "$failed" ] || echo "$failed" | grep -q 'ChannelsLast'; then export COLON3R_CHANNELS_LAST_HEADS=off; fi
+    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=${COLON3R_FUSED_QK_NORM_ROPE:-on} COLON3R_CONCURRENT_HEADS=${COLON3R_CONCURRENT_HEADS:-on} COLON3R_FUSED_RELIABILITY=${COLON3R_FUSED_RELIABILITY:-on} COLON3R_CHANNELS_LAST_HEADS=${COLON3R_CHANNELS_LAST_HEADS:-on}"
   fi
   cat "$OUT/$step/table.md"; tail -5 "$OUT/$step/stderr.log"
 done

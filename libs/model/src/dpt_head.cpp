@@ -1,10 +1,14 @@
 #include "colon3r/model/dpt_head.hpp"
 
+#include <c10/core/GradMode.h>
+
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <string>
 
 #include "colon3r/core/check.hpp"
+#include "colon3r/core/switches.hpp"
 
 namespace colon3r::model {
 namespace {
@@ -24,7 +28,20 @@ at::Tensor SinCosEmbedding(int64_t dim, const at::Tensor& pos) {
   return at::cat({at::sin(out), at::cos(out)}, 1).to(at::kFloat);
 }
 
+std::atomic<bool>& ChannelsLastHeadsSwitch() {
+  static std::atomic<bool> enabled{OnOffFromEnvironment("COLON3R_CHANNELS_LAST_HEADS", false)};
+  return enabled;
+}
+
 }  // namespace
+
+void SetChannelsLastHeads(bool enabled) {
+  ChannelsLastHeadsSwitch().store(enabled, std::memory_order_relaxed);
+}
+
+bool ChannelsLastHeadsEnabled() {
+  return ChannelsLastHeadsSwitch().load(std::memory_order_relaxed);
+}
 
 at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t height) {
   const int64_t channels = x.size(1);
@@ -174,11 +191,14 @@ DptOutput DptHead::ForwardFrames(const std::vector<at::Tensor>& layers, int64_t 
   const int64_t patch_h = height / patch_size_;
   const int64_t patch_w = width / patch_size_;
 
+  const bool channels_last = !at::GradMode::is_enabled() && ChannelsLastHeadsEnabled();
   std::vector<at::Tensor> taps;
   for (size_t n = 0; n < 4; ++n) {
     at::Tensor x = layers[layer_indices_[n]].slice(2, patch_start_idx).slice(1, begin, end);
     x = norm_->Forward(x.reshape({batch * frames, -1, x.size(-1)}));
-    x = x.permute({0, 2, 1}).reshape({x.size(0), x.size(-1), patch_h, patch_w});
+    // [N, h*w, C] tokens -> [N, C, h, w]: a channels-last view, or a contiguous copy.
+    x = channels_last ? x.view({x.size(0), patch_h, patch_w, x.size(-1)}).permute({0, 3, 1, 2})
+                      : x.permute({0, 2, 1}).reshape({x.size(0), x.size(-1), patch_h, patch_w});
     x = AddUvPositionalEmbedding(projects_[n]->Forward(x), width, height);
     if (n == 0) x = resize0_->Forward(x);
     if (n == 1) x = resize1_->Forward(x);

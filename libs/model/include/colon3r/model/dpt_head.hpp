@@ -28,6 +28,16 @@ struct DptOutput {
 
 class FeatureFusionBlock;  // dpt_head.cpp
 
+// Without autograd, the DPT heads can take their token maps into the convolutions as
+// channels-last views ([N,C,h,w] with NHWC memory, which the tokens already have: no transpose
+// copy), so that cuDNN runs its NHWC tensor-core kernels and every later convolution, resize and
+// sum stays channels-last. The same values as the contiguous layout up to the convolution
+// algorithms' summation order (tested on the CPU and the GPU). Off by default until its gain is
+// measured (PERF.md); on with COLON3R_CHANNELS_LAST_HEADS=on (or 1); process-wide, for the A/B
+// and the tests.
+void SetChannelsLastHeads(bool enabled);
+bool ChannelsLastHeadsEnabled();
+
 class DptHead : public torch::nn::Module {
  public:
   static constexpr int64_t kFramesChunkSize = 8;  // frames per pass (no numeric effect)
