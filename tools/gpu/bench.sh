@@ -21,7 +21,8 @@
 #            one-pass pixel terms, then the operator path: COLON3R_FUSED_RELIABILITY=off) and CPU;
 #   ceiling  tools/gpu/block_ceiling.py: one VGGT block's operators in PyTorch at the same shapes.
 # COLON3R_BENCH_PARTS="predict update" selects parts (default: all); COLON3R_BENCH_ITERS the timed runs;
-# COLON3R_BENCH_PRECISIONS / COLON3R_BENCH_ATTENTION narrow predict's matrix (a call's time is short).
+# COLON3R_BENCH_PRECISIONS / COLON3R_BENCH_ATTENTION narrow predict's matrix (a call's time is short),
+# COLON3R_BENCH_FRAMES the frame counts of heads (default 1,8,32).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BIN=${COLON3R_BUILD_DIR:-build-gpu}/bin/colon3r
@@ -51,7 +52,8 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
         fi
         echo "heads: COLON3R_CONCURRENT_HEADS=$1 COLON3R_CHANNELS_LAST_HEADS=$2"
         COLON3R_CONCURRENT_HEADS=$1 COLON3R_CHANNELS_LAST_HEADS=$2 "$BIN" bench-predict \
-          --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads --attention auto \
+          --config vggt_1b --frames "${COLON3R_BENCH_FRAMES:-1,8,32}" --device cuda \
+          --precision bf16-heads --attention auto \
           --graph --iters "$ITERS" --warmup 3 --json "$R/bench-heads-$1-$2.json"
       done | tee "$R/bench-heads.md"
       ;;
