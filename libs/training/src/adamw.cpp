@@ -3,6 +3,8 @@
 #include <c10/core/GradMode.h>
 
 #include <cmath>
+#include <map>
+#include <vector>
 
 namespace colon3r::training {
 
@@ -31,6 +33,15 @@ void AdamW::ZeroGrad() {
 
 void AdamW::Step(double lr) {
   c10::NoGradGuard no_grad;
+  // The parameters with a gradient, grouped by their step count (equal for all but parameters
+  // that missed a gradient on some update): each group is updated by nine multi-tensor
+  // (_foreach_) operators, instead of nine operators per parameter: ~1,600 fewer host dispatches
+  // per update of the `small` preset's ~180 trainable tensors. Element by element the same
+  // arithmetic in the same order as the per-tensor formula of the header.
+  struct Group {
+    std::vector<at::Tensor> p, g, m, v;
+  };
+  std::map<int64_t, Group> groups;
   for (size_t i = 0; i < parameters_.size(); ++i) {
     at::Tensor& p = parameters_[i].second;
     const at::Tensor& g = p.grad();
@@ -41,13 +52,24 @@ void AdamW::Step(double lr) {
       s.exp_avg_sq = at::zeros_like(p);
     }
     s.step += 1;
-    p.mul_(1 - lr * options_.weight_decay);
-    s.exp_avg.mul_(options_.beta1).add_(g, 1 - options_.beta1);
-    s.exp_avg_sq.mul_(options_.beta2).addcmul_(g, g, 1 - options_.beta2);
-    const double bias1 = 1 - std::pow(options_.beta1, static_cast<double>(s.step));
-    const double bias2 = 1 - std::pow(options_.beta2, static_cast<double>(s.step));
-    const at::Tensor denom = (s.exp_avg_sq.sqrt() / std::sqrt(bias2)).add_(options_.eps);
-    p.addcdiv_(s.exp_avg, denom, -lr / bias1);
+    Group& group = groups[s.step];
+    group.p.push_back(p);
+    group.g.push_back(g);
+    group.m.push_back(s.exp_avg);
+    group.v.push_back(s.exp_avg_sq);
+  }
+  for (auto& [step, group] : groups) {
+    const double bias1 = 1 - std::pow(options_.beta1, static_cast<double>(step));
+    const double bias2 = 1 - std::pow(options_.beta2, static_cast<double>(step));
+    at::_foreach_mul_(group.p, 1 - lr * options_.weight_decay);
+    at::_foreach_mul_(group.m, options_.beta1);
+    at::_foreach_add_(group.m, group.g, 1 - options_.beta1);
+    at::_foreach_mul_(group.v, options_.beta2);
+    at::_foreach_addcmul_(group.v, group.g, group.g, 1 - options_.beta2);
+    std::vector<at::Tensor> denom = at::_foreach_sqrt(group.v);
+    at::_foreach_div_(denom, std::sqrt(bias2));
+    at::_foreach_add_(denom, options_.eps);
+    at::_foreach_addcdiv_(group.p, group.m, denom, -lr / bias1);
   }
 }
 

@@ -8,7 +8,9 @@
 //   v    = beta2 * v + (1 - beta2) * g * g        (v.mul_(beta2).addcmul_(g, g, 1 - beta2))
 //   p   -= lr / (1 - beta1^t) * m / (sqrt(v) / sqrt(1 - beta2^t) + eps)
 //
-// Parameters without a gradient are skipped (their step count does not advance).
+// Parameters without a gradient are skipped (their step count does not advance). The update runs
+// as multi-tensor (_foreach_) operators over the parameters of one step count: one dispatch per
+// operator for all of them, the same values as the per-tensor formula (bit for bit on the CPU).
 #pragma once
 
 #include <ATen/ATen.h>
