@@ -17,4 +17,15 @@ bool OnOffFromEnvironment(const char* name, bool unset) {
   return true;
 }
 
+bool ProcessSwitch::Enabled() const {
+  int state = state_.load(std::memory_order_relaxed);
+  if (state < 0) {
+    // A concurrent Set() wins over the environment's start value.
+    state_.compare_exchange_strong(state, OnOffFromEnvironment(variable_, unset_) ? 1 : 0,
+                                   std::memory_order_relaxed);
+    state = state_.load(std::memory_order_relaxed);
+  }
+  return state == 1;
+}
+
 }  // namespace colon3r

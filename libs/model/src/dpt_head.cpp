@@ -3,7 +3,6 @@
 #include <c10/core/GradMode.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
 #include <string>
 
@@ -28,20 +27,13 @@ at::Tensor SinCosEmbedding(int64_t dim, const at::Tensor& pos) {
   return at::cat({at::sin(out), at::cos(out)}, 1).to(at::kFloat);
 }
 
-std::atomic<bool>& ChannelsLastHeadsSwitch() {
-  static std::atomic<bool> enabled{OnOffFromEnvironment("COLON3R_CHANNELS_LAST_HEADS", false)};
-  return enabled;
-}
+ProcessSwitch g_channels_last_heads{"COLON3R_CHANNELS_LAST_HEADS", /*unset=*/false};
 
 }  // namespace
 
-void SetChannelsLastHeads(bool enabled) {
-  ChannelsLastHeadsSwitch().store(enabled, std::memory_order_relaxed);
-}
+void SetChannelsLastHeads(bool enabled) { g_channels_last_heads.Set(enabled); }
 
-bool ChannelsLastHeadsEnabled() {
-  return ChannelsLastHeadsSwitch().load(std::memory_order_relaxed);
-}
+bool ChannelsLastHeadsEnabled() { return g_channels_last_heads.Enabled(); }
 
 at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t height) {
   const int64_t channels = x.size(1);

@@ -23,24 +23,16 @@ namespace colon3r::model {
 
 namespace {
 
-// The switch's start value: on, unless COLON3R_FUSED_QK_NORM_ROPE says otherwise. The variable
-// reaches every process of a run (the services inherit it), so a kernel that misbehaves on some
-// GPU can be switched off without a rebuild.
-bool FusedQkNormRopeDefault() {
-  return OnOffFromEnvironment("COLON3R_FUSED_QK_NORM_ROPE", /*unset=*/true);
-}
-
-// Read on first use (not at static initialisation, where a refusal could not be reported).
-std::atomic<bool>& FusedQkNormRopeSwitch() {
-  static std::atomic<bool> enabled{FusedQkNormRopeDefault()};
-  return enabled;
-}
+// On, unless COLON3R_FUSED_QK_NORM_ROPE says otherwise. The variable reaches every process of a
+// run (the services inherit it), so a kernel that misbehaves on some GPU can be switched off
+// without a rebuild.
+ProcessSwitch g_fused_qk_norm_rope{"COLON3R_FUSED_QK_NORM_ROPE", /*unset=*/true};
 
 // Whether the fused kernel can stand in for q/k norm + RoPE on this qkv output [B,N,3*dim].
 bool FusedQkNormRopeApplies(const at::Tensor& projected, const LayerNorm& q_norm,
                             const LayerNorm& k_norm, const Rope2D& rope) {
 #ifdef COLON3R_WITH_CUDA
-  if (!FusedQkNormRopeSwitch().load(std::memory_order_relaxed) || !projected.is_cuda() ||
+  if (!g_fused_qk_norm_rope.Enabled() || !projected.is_cuda() ||
       at::GradMode::is_enabled() || AutocastActive(at::kCUDA)) {
     return false;
   }
@@ -330,11 +322,9 @@ at::Tensor Rope2D::Apply(const at::Tensor& t) const {
                  -1);
 }
 
-void SetFusedQkNormRope(bool enabled) {
-  FusedQkNormRopeSwitch().store(enabled, std::memory_order_relaxed);
-}
+void SetFusedQkNormRope(bool enabled) { g_fused_qk_norm_rope.Set(enabled); }
 
-bool FusedQkNormRopeEnabled() { return FusedQkNormRopeSwitch().load(std::memory_order_relaxed); }
+bool FusedQkNormRopeEnabled() { return g_fused_qk_norm_rope.Enabled(); }
 
 Attention::Attention(int64_t dim, int64_t num_heads, bool qk_norm, const at::TensorOptions& options,
                      LinearInit init)

@@ -223,19 +223,14 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
 }
 
 namespace {
-std::atomic<bool>& ConcurrentHeadsSwitch() {
-  // Off until measured: the first GPU call ran its tests (equal to the serial order, eager and
-  // graph-replayed) but its benchmark ran out of memory before the stream fix (SideStream).
-  static std::atomic<bool> enabled{OnOffFromEnvironment("COLON3R_CONCURRENT_HEADS", false)};
-  return enabled;
-}
+// Off until measured: the first GPU call ran its tests (equal to the serial order, eager and
+// graph-replayed) but its benchmark ran out of memory before the stream fix (SideStream).
+ProcessSwitch g_concurrent_heads{"COLON3R_CONCURRENT_HEADS", /*unset=*/false};
 }  // namespace
 
-void SetConcurrentHeads(bool enabled) {
-  ConcurrentHeadsSwitch().store(enabled, std::memory_order_relaxed);
-}
+void SetConcurrentHeads(bool enabled) { g_concurrent_heads.Set(enabled); }
 
-bool ConcurrentHeadsEnabled() { return ConcurrentHeadsSwitch().load(std::memory_order_relaxed); }
+bool ConcurrentHeadsEnabled() { return g_concurrent_heads.Enabled(); }
 
 Result<std::shared_ptr<Vggt>> CreateVggt(const VggtConfig& config, uint64_t seed) {
   RETURN_IF_ERROR(config.Validate());

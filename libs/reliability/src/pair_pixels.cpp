@@ -5,7 +5,6 @@
 #include <ATen/Parallel.h>
 #include <c10/core/DeviceGuard.h>
 
-#include <atomic>
 #include <string>
 
 #include "colon3r/core/switches.hpp"
@@ -18,95 +17,93 @@
 namespace colon3r::reliability {
 namespace {
 
-// Read on first use (not at static initialisation, where a refusal could not be reported).
-std::atomic<bool>& FusedPairPixelsSwitch() {
-  static std::atomic<bool> enabled{OnOffFromEnvironment("COLON3R_FUSED_RELIABILITY", true)};
-  return enabled;
-}
+ProcessSwitch g_fused_pair_pixels{"COLON3R_FUSED_RELIABILITY", /*unset=*/true};
 
 }  // namespace
 
-void SetFusedPairPixels(bool enabled) {
-  FusedPairPixelsSwitch().store(enabled, std::memory_order_relaxed);
-}
+void SetFusedPairPixels(bool enabled) { g_fused_pair_pixels.Set(enabled); }
 
-bool FusedPairPixelsEnabled() { return FusedPairPixelsSwitch().load(std::memory_order_relaxed); }
+bool FusedPairPixelsEnabled() { return g_fused_pair_pixels.Enabled(); }
 
 namespace internal {
 namespace {
 
-template <typename T>
-Result<PairPixelTerms> Run(const PairPixelInputs& in, const geometry::PinholeCameras& camera,
+// What the kernel reads besides the window's own maps: contiguous, in the working dtype and
+// device.
+struct KernelInputs {
+  at::Tensor depth, conf, conf_median, grey, specular, normals;
+  at::Tensor intrinsics;             // [S,4] (fx, fy, cx, cy)
+  at::Tensor src, dst;               // [P]
+  at::Tensor forward, back, centre;  // [P,3,4] T_j T_i^-1, [P,3,4] T_i T_j^-1, [P,3]
+};
+
+KernelInputs PrepareInputs(const PairPixelInputs& in, const geometry::PinholeCameras& camera,
                            const ReliabilityOptions& options) {
-  const at::Tensor& depth = in.depth;
-  const at::TensorOptions opts = depth.options();
-  const int64_t s = depth.size(0), h = depth.size(1), w = depth.size(2);
-  const int64_t p = in.pairs.src.size(0);
-  if (camera.intrinsics().size(0) != s) {
-    return InvalidArgumentError("intrinsics: expected [S,3,3] with S=" + std::to_string(s) +
-                                ", got " + std::to_string(camera.intrinsics().size(0)) +
-                                " frames");
-  }
-  // Inputs, contiguous in the working dtype and device.
-  const at::Tensor kk = camera.intrinsics().to(opts);
-  const at::Tensor intrinsics =
-      at::stack({kk.select(1, 0).select(1, 0), kk.select(1, 1).select(1, 1),
-                 kk.select(1, 0).select(1, 2), kk.select(1, 1).select(1, 2)},
-                -1)
-          .contiguous();
-  const at::Tensor back =
-      geometry::RelativePose(in.extrinsics.index_select(0, in.pairs.dst),
-                             in.extrinsics.index_select(0, in.pairs.src))
-          .contiguous();
-  const at::Tensor forward = in.relative.contiguous();
+  KernelInputs k;
+  const at::Tensor kk = camera.intrinsics().to(in.depth.options());
+  k.intrinsics = at::stack({kk.select(1, 0).select(1, 0), kk.select(1, 1).select(1, 1),
+                            kk.select(1, 0).select(1, 2), kk.select(1, 1).select(1, 2)},
+                           -1)
+                     .contiguous();
+  k.back = geometry::RelativePose(in.extrinsics.index_select(0, in.pairs.dst),
+                                  in.extrinsics.index_select(0, in.pairs.src))
+               .contiguous();
+  k.forward = in.relative.contiguous();
   // Camera j's centre in camera i's frame: -R^T t of T_j T_i^-1 (as VisibilityCosine).
-  const at::Tensor centre = (-at::matmul(forward.narrow(-1, 0, 3).transpose(-1, -2),
-                                         forward.narrow(-1, 3, 1)))
-                                .squeeze(-1)
-                                .contiguous();
-  const at::Tensor depth_c = depth.contiguous();
-  const at::Tensor conf = in.conf.defined() ? in.conf.contiguous() : at::Tensor();
-  const at::Tensor conf_median = in.conf.defined() ? in.conf_median.contiguous() : at::Tensor();
-  const at::Tensor grey = in.grey.contiguous();
-  const at::Tensor normals = in.normals.contiguous();
-  const at::Tensor specular =
+  k.centre = (-at::matmul(k.forward.narrow(-1, 0, 3).transpose(-1, -2),
+                          k.forward.narrow(-1, 3, 1)))
+                 .squeeze(-1)
+                 .contiguous();
+  k.depth = in.depth.contiguous();
+  if (in.conf.defined()) {
+    k.conf = in.conf.contiguous();
+    k.conf_median = in.conf_median.contiguous();
+  }
+  k.grey = in.grey.contiguous();
+  k.normals = in.normals.contiguous();
+  k.specular =
       geometry::SpecularMask(in.rgb, options.specular_luminance, options.specular_saturation)
           .contiguous();
-  const at::Tensor src = in.pairs.src.contiguous();
-  const at::Tensor dst = in.pairs.dst.contiguous();
+  k.src = in.pairs.src.contiguous();
+  k.dst = in.pairs.dst.contiguous();
+  return k;
+}
 
+// Uninitialised outputs: the kernel writes every element.
+PairPixelTerms AllocateTerms(int64_t p, int64_t h, int64_t w, const at::TensorOptions& opts) {
+  const auto map = [&](at::ScalarType type) { return at::empty({p, h, w}, opts.dtype(type)); };
+  const at::ScalarType real = opts.dtype().toScalarType();
   PairPixelTerms out;
-  const at::TensorOptions flags = opts.dtype(at::kBool);
   out.pixels = at::empty({p, h, w, 2}, opts);
-  out.transferred_depth = at::empty({p, h, w}, opts);
-  out.target_depth = at::empty({p, h, w}, opts);
-  out.mask = at::empty({p, h, w}, flags);
-  out.eta_conf = at::empty({p, h, w}, opts);
-  out.eta_dep = at::empty({p, h, w}, opts);
-  out.eta_cyc = at::empty({p, h, w}, opts);
-  out.eta_vis = at::empty({p, h, w}, opts);
-  out.eta_app = at::empty({p, h, w}, opts);
-  out.w_pix = at::empty({p, h, w}, opts);
-  out.cycle_error = at::empty({p, h, w}, opts);
-  out.consistent = at::empty({p, h, w}, flags);
+  for (at::Tensor* t : {&out.transferred_depth, &out.target_depth, &out.eta_conf, &out.eta_dep,
+                        &out.eta_cyc, &out.eta_vis, &out.eta_app, &out.w_pix, &out.cycle_error}) {
+    *t = map(real);
+  }
+  out.mask = map(at::kBool);
+  out.consistent = map(at::kBool);
+  return out;
+}
 
+template <typename T>
+PairPixelArgs<T> ArgsOf(const KernelInputs& k, const PairPixelTerms& out,
+                        const ReliabilityOptions& options) {
   PairPixelArgs<T> a;
-  a.frames = s;
-  a.height = h;
-  a.width = w;
-  a.pairs = p;
-  a.depth = depth_c.data_ptr<T>();
-  a.conf = conf.defined() ? conf.data_ptr<T>() : nullptr;
-  a.conf_median = conf.defined() ? conf_median.data_ptr<T>() : nullptr;
-  a.grey = grey.data_ptr<T>();
-  a.specular = specular.data_ptr<bool>();
-  a.normals = normals.data_ptr<T>();
-  a.intrinsics = intrinsics.data_ptr<T>();
-  a.src = src.data_ptr<int64_t>();
-  a.dst = dst.data_ptr<int64_t>();
-  a.forward = forward.data_ptr<T>();
-  a.back = back.data_ptr<T>();
-  a.centre = centre.data_ptr<T>();
+  a.frames = k.depth.size(0);
+  a.height = k.depth.size(1);
+  a.width = k.depth.size(2);
+  a.pairs = k.src.size(0);
+  a.depth = k.depth.data_ptr<T>();
+  a.conf = k.conf.defined() ? k.conf.data_ptr<T>() : nullptr;
+  a.conf_median = k.conf.defined() ? k.conf_median.data_ptr<T>() : nullptr;
+  a.grey = k.grey.data_ptr<T>();
+  a.specular = k.specular.data_ptr<bool>();
+  a.normals = k.normals.data_ptr<T>();
+  a.intrinsics = k.intrinsics.data_ptr<T>();
+  a.src = k.src.data_ptr<int64_t>();
+  a.dst = k.dst.data_ptr<int64_t>();
+  a.forward = k.forward.data_ptr<T>();
+  a.back = k.back.data_ptr<T>();
+  a.centre = k.centre.data_ptr<T>();
   a.border = static_cast<T>(options.border_px);
   a.occlusion_ratio = static_cast<T>(options.occlusion_ratio);
   a.eta_dep_rel = static_cast<T>(options.eta_dep_rel);
@@ -126,25 +123,45 @@ Result<PairPixelTerms> Run(const PairPixelInputs& in, const geometry::PinholeCam
   a.w_pix = out.w_pix.data_ptr<T>();
   a.cycle_error = out.cycle_error.data_ptr<T>();
   a.consistent = out.consistent.data_ptr<bool>();
+  return a;
+}
 
-  const int64_t n = p * h * w;
-  if (depth.is_cuda()) {
+// The kernel on the device's current stream, or the CPU loop over at::parallel_for's threads.
+template <typename T>
+Status Execute(const PairPixelArgs<T>& a, const at::Device& device) {
+  if (device.is_cuda()) {
 #ifdef COLON3R_WITH_CUDA
-    const c10::DeviceGuard guard(depth.device());
+    const c10::DeviceGuard guard(device);
     const int code = LaunchPairPixels(a, CurrentCudaStream());
     if (code != 0) {
-      return InternalError(std::string("fused reliability kernel launch on ") +
-                           depth.device().str() + ": " + PairPixelsErrorName(code));
+      return InternalError(std::string("fused reliability kernel launch on ") + device.str() +
+                           ": " + PairPixelsErrorName(code));
     }
+    return OkStatus();
 #else
     return InternalError("fused reliability: CUDA tensors in a build without CUDA");
 #endif
-  } else {
-    // Grains of a few image rows: ~1 us of work per pixel.
-    at::parallel_for(0, n, 4096, [&a](int64_t begin, int64_t end) {
-      for (int64_t index = begin; index < end; ++index) PairPixel(a, index);
-    });
   }
+  // Grains of a few image rows: ~1 us of work per pixel.
+  at::parallel_for(0, a.pairs * a.height * a.width, 4096, [&a](int64_t begin, int64_t end) {
+    for (int64_t index = begin; index < end; ++index) PairPixel(a, index);
+  });
+  return OkStatus();
+}
+
+template <typename T>
+Result<PairPixelTerms> Run(const PairPixelInputs& in, const geometry::PinholeCameras& camera,
+                           const ReliabilityOptions& options) {
+  const int64_t s = in.depth.size(0);
+  if (camera.intrinsics().size(0) != s) {
+    return InvalidArgumentError("intrinsics: expected [S,3,3] with S=" + std::to_string(s) +
+                                ", got " + std::to_string(camera.intrinsics().size(0)) +
+                                " frames");
+  }
+  const KernelInputs k = PrepareInputs(in, camera, options);
+  PairPixelTerms out =
+      AllocateTerms(k.src.size(0), in.depth.size(1), in.depth.size(2), in.depth.options());
+  RETURN_IF_ERROR(Execute(ArgsOf<T>(k, out, options), in.depth.device()));
   return out;
 }
 
