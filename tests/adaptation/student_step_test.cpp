@@ -20,6 +20,7 @@
 #include "colon3r/idl/colon3r_config.pb.h"
 #include "colon3r/model/checkpoint.hpp"
 #include "colon3r/model/lora.hpp"
+#include "colon3r/model/parameter_groups.hpp"
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/model/vggt_config.hpp"
 #include "colon3r/reliability/reliability.hpp"
@@ -207,6 +208,20 @@ TEST_F(StudentStepTest, TheGradientRoutingRecordSplitsSourceAndTargetAndMeasures
   EXPECT_GT(src.camera, 0);
   EXPECT_GT(src.depth, 0);
   EXPECT_GT(src.point, 0);
+  // The source-only step's gradients are still on b's parameters (cleared at the next step): its
+  // record is their per-group norm, summed here one tensor at a time in float64.
+  std::map<model::ParameterGroup, double> squares;
+  for (const auto& [key, p] : b->trainable()) {
+    if (p.grad().defined()) {
+      squares[model::ParameterGroupOf(key)] += p.grad().to(at::kDouble).pow(2).sum().item<double>();
+    }
+  }
+  const GradientNorms& bsrc = sb.gradients.source;
+  EXPECT_NEAR(bsrc.lora, std::sqrt(squares[model::ParameterGroup::kLora]), 1e-5 * bsrc.lora);
+  EXPECT_NEAR(bsrc.camera, std::sqrt(squares[model::ParameterGroup::kCameraHead]),
+              1e-5 * bsrc.camera);
+  EXPECT_NEAR(bsrc.depth, std::sqrt(squares[model::ParameterGroup::kDepthHead]), 1e-5 * bsrc.depth);
+  EXPECT_NEAR(bsrc.point, std::sqrt(squares[model::ParameterGroup::kPointHead]), 1e-5 * bsrc.point);
   const GradientNorms& tgt = sa.gradients.target;
   EXPECT_GT(tgt.lora, 0) << "the target terms reach LoRA";
   EXPECT_GT(tgt.depth, 0) << "the target terms reach the depth head";

@@ -9,6 +9,8 @@
 
 #include <cmath>
 #include <limits>
+#include <map>
+#include <vector>
 
 #include "colon3r/geometry/cross_view.hpp"
 #include "colon3r/model/checkpoint.hpp"
@@ -68,38 +70,67 @@ at::Tensor ModeWeights(const ModeTraits& traits, const reliability::TeacherRelia
   return w;
 }
 
+// The routing record's slot of a group (lora, camera, depth, point), or -1 for a from-scratch
+// aggregator (not a group of the record).
+int SlotOf(model::ParameterGroup group) {
+  switch (group) {
+    case model::ParameterGroup::kLora: return 0;
+    case model::ParameterGroup::kCameraHead: return 1;
+    case model::ParameterGroup::kDepthHead: return 2;
+    case model::ParameterGroup::kPointHead: return 3;
+    default: return -1;
+  }
+}
+
+// Each tensor's squared L2 norm, in float64, as one tensor [n]: one multi-tensor norm over the
+// list (in the tensors' own precision, the float32 gradients' relative error ~1e-6, far below
+// what the record is read for) instead of four operators per tensor.
+at::Tensor SquaredNorms(at::TensorList tensors) {
+  return at::stack(at::_foreach_norm(tensors)).to(at::kDouble).square();
+}
+
 // Sum of squared gradient entries per group, as one tensor [4] (lora, camera, depth, point), so
-// that reading it costs one device synchronisation.
+// that reading it costs one device synchronisation. With `subtract` (float32 copies of earlier
+// gradients, in grouped order), of the gradients' change since them. Multi-tensor operators
+// throughout: ~10 operators per call instead of ~5 per trainable tensor (~1,400 per update of
+// the `small` preset).
 at::Tensor GroupSquares(const std::vector<std::pair<model::ParameterGroup, at::Tensor>>& grouped,
                         const std::vector<at::Tensor>* subtract = nullptr) {
   c10::NoGradGuard no_grad;
-  std::vector<at::Tensor> sums(4);
+  std::vector<at::Tensor> grads, earlier, changed;
+  std::vector<int64_t> slots, changed_slots;
   for (size_t i = 0; i < grouped.size(); ++i) {
-    const auto& [group, p] = grouped[i];
-    const at::Tensor& g = p.grad();
-    if (!g.defined()) continue;
-    int slot = 0;
-    switch (group) {
-      case model::ParameterGroup::kLora: slot = 0; break;
-      case model::ParameterGroup::kCameraHead: slot = 1; break;
-      case model::ParameterGroup::kDepthHead: slot = 2; break;
-      case model::ParameterGroup::kPointHead: slot = 3; break;
-      default: continue;  // a from-scratch aggregator: not a group of the routing record
+    const at::Tensor& g = grouped[i].second.grad();
+    const int slot = SlotOf(grouped[i].first);
+    if (!g.defined() || slot < 0) continue;
+    if (subtract != nullptr && (*subtract)[i].defined()) {
+      changed.push_back(g);
+      earlier.push_back((*subtract)[i]);
+      changed_slots.push_back(slot);
+    } else {
+      grads.push_back(g);
+      slots.push_back(slot);
     }
-    at::Tensor d = g.to(at::kDouble);
-    if (subtract != nullptr && (*subtract)[i].defined()) d = d - (*subtract)[i];
-    const at::Tensor sq = d.pow(2).sum();
-    sums[slot] = sums[slot].defined() ? sums[slot] + sq : sq;
   }
-  at::Tensor device_zero;
-  for (const auto& t : sums) {
-    if (t.defined()) device_zero = at::zeros_like(t);
+  if (!changed.empty()) {
+    grads = [&] {
+      std::vector<at::Tensor> d = at::_foreach_sub(changed, earlier);
+      d.insert(d.end(), grads.begin(), grads.end());
+      return d;
+    }();
+    slots.insert(slots.begin(), changed_slots.begin(), changed_slots.end());
   }
-  if (!device_zero.defined()) return at::zeros({4}, at::kDouble);
-  for (auto& t : sums) {
-    if (!t.defined()) t = device_zero;
-  }
-  return at::stack(sums).cpu();
+  if (grads.empty()) return at::zeros({4}, at::kDouble);
+  const at::Tensor sq = SquaredNorms(grads);
+  const at::Tensor index = at::tensor(slots, at::kLong).to(sq.device());
+  return at::zeros({4}, sq.options()).index_add_(0, index, sq).cpu();
+}
+
+// Float32 copies of a list (one multi-tensor operator): the gradients or weights to compare with
+// after a step. x * 1 is exact, signed zeros included.
+std::vector<at::Tensor> CopiesOf(at::TensorList tensors) {
+  c10::NoGradGuard no_grad;
+  return at::_foreach_mul(tensors, 1.0);
 }
 
 GradientNorms NormsOf(const at::Tensor& squares) {
@@ -249,13 +280,20 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
     s.gradients.target = target_norms_;
     (void)target;
   } else {
-    std::vector<at::Tensor> source_grads(grouped_.size());  // the target part = total - source
+    // The target part = total - source: the source gradients copied first (one operator).
+    std::vector<at::Tensor> source_grads(grouped_.size());
     {
-      c10::NoGradGuard no_grad;
+      std::vector<size_t> at_index;
+      std::vector<at::Tensor> defined;
       for (size_t i = 0; i < grouped_.size(); ++i) {
         const at::Tensor& g = grouped_[i].second.grad();
-        if (g.defined()) source_grads[i] = g.to(at::kDouble);
+        if (g.defined()) {
+          at_index.push_back(i);
+          defined.push_back(g);
+        }
       }
+      std::vector<at::Tensor> copies = CopiesOf(defined);
+      for (size_t j = 0; j < at_index.size(); ++j) source_grads[at_index[j]] = std::move(copies[j]);
     }
     RETURN_IF_ERROR(model::AccumulateGradients(l_tgt, target_branch_));
     s.gradients.target = NormsOf(GroupSquares(grouped_, &source_grads));
@@ -312,30 +350,41 @@ Result<std::vector<at::Tensor>> StudentTrainer::ShareTargetGradient(const at::Te
 }
 
 void StudentTrainer::StepAndMeasureLora(GateStats& s) {
-  std::vector<at::Tensor> before;
-  {
-    c10::NoGradGuard no_grad;
-    for (const auto& [group, p] : grouped_) {
-      if (group == model::ParameterGroup::kLora) before.push_back(p.detach().to(at::kDouble));
-    }
+  std::vector<at::Tensor> lora;
+  for (const auto& [group, p] : grouped_) {
+    if (group == model::ParameterGroup::kLora) lora.push_back(p.detach());
   }
+  const std::vector<at::Tensor> before = CopiesOf(lora);
   adam_->Step(s.lr);
   c10::NoGradGuard no_grad;
-  at::Tensor step_sq, delta_sq;
-  size_t i = 0;
-  for (const auto& [group, p] : grouped_) {
-    if (group != model::ParameterGroup::kLora) continue;
-    const at::Tensor sq = (p.detach().to(at::kDouble) - before[i++]).pow(2).sum();
-    step_sq = step_sq.defined() ? step_sq + sq : sq;
+  if (!lora.empty()) {
+    // p_after - p_before in float32 is exact wherever the step is below p (Sterbenz) and where
+    // p_before is 0 (lora_B's start); float64 from the norms on.
+    s.gradients.lora_step =
+        std::sqrt(SquaredNorms(at::_foreach_sub(lora, before)).sum().item<double>());
   }
-  const double scale = run_.lora.alpha / static_cast<double>(run_.lora.rank);
+  // || scale * B A ||_F^2 = scale^2 * sum((B^T B) o (A A^T)): two rank x rank Gram matrices per
+  // adapter instead of the out x in product, batched over the adapters of one shape.
+  std::map<std::vector<int64_t>, std::pair<std::vector<at::Tensor>, std::vector<at::Tensor>>>
+      by_shape;
   for (const auto& [a, b] : adapters_) {
-    const at::Tensor sq = at::matmul(b.detach().to(at::kDouble), a.detach().to(at::kDouble))
-                              .mul(scale).pow(2).sum();
+    std::vector<int64_t> key = a.sizes().vec();
+    for (const int64_t d : b.sizes()) key.push_back(d);
+    auto& [as, bs] = by_shape[key];
+    as.push_back(a.detach());
+    bs.push_back(b.detach());
+  }
+  if (by_shape.empty()) return;
+  const double scale = run_.lora.alpha / static_cast<double>(run_.lora.rank);
+  at::Tensor delta_sq;
+  for (const auto& [shape, ab] : by_shape) {
+    const at::Tensor a = at::stack(ab.first).to(at::kDouble);   // [n, r, in]
+    const at::Tensor b = at::stack(ab.second).to(at::kDouble);  // [n, out, r]
+    const at::Tensor sq =
+        at::bmm(b.transpose(1, 2), b).mul_(at::bmm(a, a.transpose(1, 2))).sum();
     delta_sq = delta_sq.defined() ? delta_sq + sq : sq;
   }
-  if (step_sq.defined()) s.gradients.lora_step = std::sqrt(step_sq.item<double>());
-  if (delta_sq.defined()) s.gradients.lora_delta = std::sqrt(delta_sq.item<double>());
+  s.gradients.lora_delta = std::abs(scale) * std::sqrt(delta_sq.item<double>());
 }
 
 std::vector<std::pair<std::string, at::Tensor>> StudentTrainer::StateTensors() const {
