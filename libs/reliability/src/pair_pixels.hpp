@@ -131,6 +131,75 @@ COLON3R_HOST_DEVICE bool Project(const T* k, const T* x, T* u, T* v) {
   return in_front && Finite(*u) && Finite(*v);
 }
 
+// The transfer of pixel (u, v) of view i with depth d into view j (Eq. 7,
+// geometry::TransferAllPairs): u', its depth z in j, and whether it is valid (a positive finite
+// depth, in front of j, inside j's image less the border).
+template <typename T>
+struct Transferred {
+  T u = 0, v = 0, z = 0;
+  bool depth_ok = false, valid = false;
+};
+
+template <typename T>
+COLON3R_HOST_DEVICE Transferred<T> TransferPixel(const PairPixelArgs<T>& a, int64_t pair,
+                                                 const T* k_i, const T* k_j, T u, T v, T d) {
+  Transferred<T> t;
+  t.depth_ok = Finite(d) && d > T(0);
+  T x_i[3], x_j[3];
+  Unproject(k_i, u, v, t.depth_ok ? d : T(1), x_i);
+  Transform(a.forward + 12 * pair, x_i, x_j);
+  const bool projected = Project(k_j, x_j, &t.u, &t.v);
+  t.z = x_j[2];
+  const bool in_image = t.u >= a.border && t.u <= static_cast<T>(a.width - 1) - a.border &&
+                        t.v >= a.border && t.v <= static_cast<T>(a.height - 1) - a.border;
+  t.valid = t.depth_ok && projected && t.z > T(0) && in_image;
+  return t;
+}
+
+// Whether pixel at_i of view i or the pixel of view j nearest to (u_j, v_j) (clamped into the
+// image) is specular: the specular part of geometry::CrossViewMask.
+template <typename T>
+COLON3R_HOST_DEVICE bool EitherSpecular(const PairPixelArgs<T>& a, int64_t at_i, int64_t j, T u_j,
+                                        T v_j) {
+  const T uc = std::rint(Finite(u_j) ? u_j : T(0)), vc = std::rint(Finite(v_j) ? v_j : T(0));
+  const T w1 = static_cast<T>(a.width - 1), h1 = static_cast<T>(a.height - 1);
+  const int64_t cu = static_cast<int64_t>(uc < T(0) ? T(0) : (uc > w1 ? w1 : uc));
+  const int64_t cv = static_cast<int64_t>(vc < T(0) ? T(0) : (vc > h1 ? h1 : vc));
+  return a.specular[at_i] || a.specular[j * a.height * a.width + cv * a.width + cu];
+}
+
+// The forward-backward cycle error e of internal::CycleError: u' with j's depth there sent back
+// into i, its distance to u; +inf where m is false or the way back fails (masked-out pixels
+// take stand-ins so that nothing is computed on garbage).
+template <typename T>
+COLON3R_HOST_DEVICE T CycleError(const PairPixelArgs<T>& a, int64_t pair, const T* k_i,
+                                 const T* k_j, T u, T v, bool m, T u_j, T v_j, T d_j) {
+  T x_back_j[3], x_back_i[3];
+  Unproject(k_j, m ? u_j : u, m ? v_j : v, m ? d_j : T(1), x_back_j);
+  Transform(a.back + 12 * pair, x_back_j, x_back_i);
+  T u_back, v_back;
+  const bool back_ok = Project(k_i, x_back_i, &u_back, &v_back);
+  const T du = u_back - u, dv = v_back - v;
+  const T error = std::sqrt(du * du + dv * dv);
+  return m && back_ok && Finite(error) ? error : static_cast<T>(INFINITY);
+}
+
+// eta_vis before clamping: the cosine between the normal at u and the ray from u's 3-D point to
+// camera j's centre (NaN without a valid depth or normal).
+template <typename T>
+COLON3R_HOST_DEVICE T VisibilityCosine(const PairPixelArgs<T>& a, int64_t pair, const T* k_i,
+                                       int64_t at_i, T u, T v, T d, bool depth_ok) {
+  const T nan = static_cast<T>(NAN);  // the macro: numeric_limits is host-only in CUDA
+  T point[3];
+  Unproject(k_i, u, v, depth_ok ? d : nan, point);
+  const T* centre = a.centre + 3 * pair;
+  const T* normal = a.normals + 3 * at_i;
+  const T ray[3] = {centre[0] - point[0], centre[1] - point[1], centre[2] - point[2]};
+  const T length = std::sqrt(ray[0] * ray[0] + ray[1] * ray[1] + ray[2] * ray[2]);
+  return length > T(0) ? (normal[0] * ray[0] + normal[1] * ray[1] + normal[2] * ray[2]) / length
+                       : nan;
+}
+
 }  // namespace pair_pixels
 
 // Every output of pixel `index` (pair-major: index = pair * H * W + row * W + column).
@@ -146,78 +215,34 @@ COLON3R_HOST_DEVICE void PairPixel(const PairPixelArgs<T>& a, int64_t index) {
   const T* k_i = a.intrinsics + 4 * i;
   const T* k_j = a.intrinsics + 4 * j;
   const int64_t at_i = i * hw + pixel;
-  const T nan = static_cast<T>(NAN);  // the macros: numeric_limits is host-only in CUDA
-
-  // ---- Transfer (Eq. 7), geometry::TransferAllPairs ----
   const T d = a.depth[at_i];
-  const bool depth_ok = Finite(d) && d > T(0);
-  T x_i[3], x_j[3];
-  Unproject(k_i, u, v, depth_ok ? d : T(1), x_i);
-  Transform(a.forward + 12 * pair, x_i, x_j);
-  T u_j, v_j;
-  const bool projected = Project(k_j, x_j, &u_j, &v_j);
-  const T z = x_j[2];
-  const bool in_image = u_j >= a.border && u_j <= static_cast<T>(a.width - 1) - a.border &&
-                        v_j >= a.border && v_j <= static_cast<T>(a.height - 1) - a.border;
-  const bool valid = depth_ok && projected && z > T(0) && in_image;
+  const Transferred<T> t = TransferPixel(a, pair, k_i, k_j, u, v, d);
 
-  // ---- Mask m, geometry::CrossViewMask ----
-  const T d_j = Sample(a.depth + j * hw, a.height, a.width, u_j, v_j);
-  bool m = valid && Finite(d_j) && d_j > T(0) && !(z > a.occlusion_ratio * d_j);
-  if (a.specular != nullptr) {
-    const T uc = std::rint(Finite(u_j) ? u_j : T(0)), vc = std::rint(Finite(v_j) ? v_j : T(0));
-    const T w1 = static_cast<T>(a.width - 1), h1 = static_cast<T>(a.height - 1);
-    const int64_t cu = static_cast<int64_t>(uc < T(0) ? T(0) : (uc > w1 ? w1 : uc));
-    const int64_t cv = static_cast<int64_t>(vc < T(0) ? T(0) : (vc > h1 ? h1 : vc));
-    m = m && !a.specular[at_i] && !a.specular[j * hw + cv * a.width + cu];
-  }
+  // Mask m (geometry::CrossViewMask): valid, j's depth there positive, not occluded, not specular.
+  const T d_j = Sample(a.depth + j * hw, a.height, a.width, t.u, t.v);
+  bool m = t.valid && Finite(d_j) && d_j > T(0) && !(t.z > a.occlusion_ratio * d_j);
+  if (a.specular != nullptr) m = m && !EitherSpecular(a, at_i, j, t.u, t.v);
 
-  // ---- eta_dep ----
-  const T abs_error = std::fabs(z - d_j);
-  const T eta_dep = Unit(m, std::exp(-abs_error / (a.eta_dep_rel * z)));
-
-  // ---- Cycle error e and eta_cyc, internal::CycleError: masked-out pixels get stand-ins ----
-  T x_back_j[3], x_back_i[3];
-  Unproject(k_j, m ? u_j : u, m ? v_j : v, m ? d_j : T(1), x_back_j);
-  Transform(a.back + 12 * pair, x_back_j, x_back_i);
-  T u_back, v_back;
-  const bool back_ok = Project(k_i, x_back_i, &u_back, &v_back);
-  const T du = u_back - u, dv = v_back - v;
-  T error = std::sqrt(du * du + dv * dv);
-  if (!(m && back_ok && Finite(error))) error = static_cast<T>(INFINITY);
+  // The terms of Eq. 11, each Unit (clamped to [0,1] inside m, 0 outside).
+  const T abs_error = std::fabs(t.z - d_j);
+  const T eta_dep = Unit(m, std::exp(-abs_error / (a.eta_dep_rel * t.z)));
+  const T error = CycleError(a, pair, k_i, k_j, u, v, m, t.u, t.v, d_j);
   const T sigma = a.eta_cyc_sigma;
   const T eta_cyc = Unit(m, std::exp(-(error * error) / (T(2) * sigma * sigma)));
-
-  // ---- eta_conf ----
   T eta_conf = m ? T(1) : T(0);
   if (a.conf != nullptr) {
     const T c = a.conf[at_i];
     eta_conf = Unit(m, c / (c + a.conf_median[i]));
   }
-
-  // ---- eta_vis: the normal at u against the ray to camera j's centre ----
-  T point[3];
-  Unproject(k_i, u, v, depth_ok ? d : nan, point);
-  const T* centre = a.centre + 3 * pair;
-  const T* normal = a.normals + 3 * at_i;
-  const T ray[3] = {centre[0] - point[0], centre[1] - point[1], centre[2] - point[2]};
-  const T length = std::sqrt(ray[0] * ray[0] + ray[1] * ray[1] + ray[2] * ray[2]);
-  const T cosine = length > T(0)
-                       ? (normal[0] * ray[0] + normal[1] * ray[1] + normal[2] * ray[2]) / length
-                       : nan;
-  const T eta_vis = Unit(m, cosine);
-
-  // ---- eta_app ----
-  const T grey_j = Sample(a.grey + j * hw, a.height, a.width, u_j, v_j);
+  const T eta_vis = Unit(m, VisibilityCosine(a, pair, k_i, at_i, u, v, d, t.depth_ok));
+  const T grey_j = Sample(a.grey + j * hw, a.height, a.width, t.u, t.v);
   const T eta_app = Unit(m, std::exp(-std::fabs(a.grey[at_i] - grey_j) / a.eta_app_scale));
-
-  // ---- w_pix and rho_geo's count ----
   const T w_pix =
       Unit(m, std::pow(eta_conf * eta_dep * eta_cyc * eta_vis * eta_app, T(1.0 / 5.0)));
 
-  a.pixels[2 * index] = u_j;
-  a.pixels[2 * index + 1] = v_j;
-  a.transferred_depth[index] = z;
+  a.pixels[2 * index] = t.u;
+  a.pixels[2 * index + 1] = t.v;
+  a.transferred_depth[index] = t.z;
   a.target_depth[index] = d_j;
   a.mask[index] = m;
   a.eta_conf[index] = eta_conf;
@@ -227,7 +252,7 @@ COLON3R_HOST_DEVICE void PairPixel(const PairPixelArgs<T>& a, int64_t index) {
   a.eta_app[index] = eta_app;
   a.w_pix[index] = w_pix;
   a.cycle_error[index] = error;
-  a.consistent[index] = m && abs_error / z < a.geo_depth_rel && error < a.geo_fb_px;
+  a.consistent[index] = m && abs_error / t.z < a.geo_depth_rel && error < a.geo_fb_px;
 }
 
 // ---- The CUDA kernel (pair_pixels_cuda.cu, CUDA builds only) ----
