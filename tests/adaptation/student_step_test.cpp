@@ -250,6 +250,73 @@ TEST_F(StudentStepTest, TheGradientRoutingRecordSplitsSourceAndTargetAndMeasures
   EXPECT_NEAR(std::sqrt(sq), sa.gradients.lora_delta, 1e-3 * sa.gradients.lora_delta);
 }
 
+// Another scene's window (`frames` frames) at the fixture's size.
+data::WindowTensors OtherWindow(uint64_t seed, int frames) {
+  data::SimulatorOptions options = data::LoadSimulatorPreset("phantom").value();
+  options.threads = 1;
+  const data::ColonSimulator sim = data::ColonSimulator::Create(options, seed).value();
+  data::PrepareOptions prepare;
+  prepare.image_size = kWidth;
+  return data::PrepareWindow(sim.Render(frames, kWidth, kHeight).value(), prepare).value();
+}
+
+TEST_F(StudentStepTest, BatchedSourceMicrobatchesGiveTheGradientOfOneAtATime) {
+  // run.batch_source_microbatches: three source windows of three scenes through one forward of
+  // batch 3 give each window's own loss, so the same objective and gradient as three forwards (to
+  // float32 rounding); a window of another shape sends the update back to one at a time.
+  const data::WindowTensors second = OtherWindow(21, kFrames), third = OtherWindow(22, kFrames);
+  const data::WindowTensors shorter = OtherWindow(23, kFrames - 1);
+  struct Outcome {
+    GateStats stats;
+    std::map<std::string, at::Tensor> grads;
+  };
+  const auto step = [&](bool batched, const data::WindowTensors& last) -> Result<Outcome> {
+    config::Colon3rConfig c = Config("source_only");
+    c.mutable_adaptation()->set_source_microbatches(3);
+    c.mutable_run()->set_batch_source_microbatches(batched);
+    AdaptationRunOptions o;
+    o.init_weights = theta0_;
+    ASSIGN_OR_RETURN(const AdaptationRun run, AdaptationRun::FromConfig(c, o));
+    EXPECT_EQ(run.batch_source, batched);
+    ASSIGN_OR_RETURN(auto trainer, StudentTrainer::Create(run));
+    StudentInputs in;
+    in.update = 1;
+    in.source = {&source_, &second, &last};
+    in.source_indices = {0, 1, 2};
+    Outcome out;
+    ASSIGN_OR_RETURN(out.stats, trainer->Step(in));
+    for (const auto& [key, p] : trainer->trainable()) {
+      if (p.grad().defined()) out.grads[key] = p.grad().clone();  // kept until the next step
+    }
+    return out;
+  };
+  for (const data::WindowTensors* last : {&third, &shorter}) {
+    ASSERT_OK_AND_ASSIGN(const Outcome one, step(false, *last));
+    ASSERT_OK_AND_ASSIGN(const Outcome batched, step(true, *last));
+    EXPECT_GT(one.stats.l_src, 0);
+    EXPECT_NEAR(batched.stats.l_src, one.stats.l_src, 1e-5 * one.stats.l_src);
+    ASSERT_EQ(batched.grads.size(), one.grads.size());
+    for (const auto& [key, g] : one.grads) {
+      const double scale = g.abs().max().item<double>();
+      const double diff = (batched.grads.at(key) - g).abs().max().item<double>();
+      EXPECT_LE(diff, 1e-4 * scale + 1e-12) << key << (last == &shorter ? " (shapes differ)" : "");
+    }
+    EXPECT_NEAR(batched.stats.gradients.source.depth, one.stats.gradients.source.depth,
+                1e-5 * one.stats.gradients.source.depth);
+  }
+}
+
+TEST_F(StudentStepTest, BatchedSourceLossesRefuseWindowsOfAnotherShapeNamingThem) {
+  ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("source_only"));
+  ASSERT_OK_AND_ASSIGN(auto trainer, StudentTrainer::Create(run));
+  const data::WindowTensors shorter = OtherWindow(23, kFrames - 1);
+  EXPECT_TRUE(SameWindowShapes({&source_, &source_}));
+  EXPECT_FALSE(SameWindowShapes({&source_, &shorter}));
+  EXPECT_THAT(SourceLossesBatched(trainer->student(), {&source_, &shorter}, run.device, false),
+              ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
+                                           HasSubstr("source window 1 of the batch")));
+}
+
 TEST_F(StudentStepTest, ACalibratedTargetCameraReplacesThePredictedOne) {
   ASSERT_OK_AND_ASSIGN(const AdaptationRun predicted, Run("colon3r", TargetCamera::kPredicted));
   ASSERT_OK_AND_ASSIGN(const AdaptationRun calibrated, Run("colon3r", TargetCamera::kCalibrated));

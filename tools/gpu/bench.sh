@@ -9,7 +9,8 @@
 #            518 px (LoRA r16 on the last 12 global blocks), random Theta_0, each in float32 and
 #            in bf16 autocast (run.precision); VGGT-1B's bf16 once more with
 #            run.activation_checkpointing (the student card's peak memory); COLON3R_BENCH_UPDATES
-#            picks variants (default: small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt);
+#            picks variants (default: small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt;
+#            `small` runs with run.batch_source_microbatches, a *-seq variant without it);
 #   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the heads'
 #            two switches (off by default until measured) off, then the three heads on three
 #            CUDA streams (COLON3R_CONCURRENT_HEADS), channels-last token maps in the DPT heads
@@ -95,8 +96,11 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
         preset=${variant%%-*}
         ckpt=false; case "$variant" in *-ckpt*) ckpt=true ;; esac
         precision=f32; case "$variant" in *-bf16*) precision=bf16 ;; esac
-        size=224; blocks=4; updates=$ITERS
-        if [ "$preset" = vggt_1b ]; then size=518; blocks=12; updates=$(( ITERS < 5 ? ITERS : 5 )); fi
+        # run.batch_source_microbatches: on for `small` (host-bound: a third of the operators),
+        # off for vggt_1b (three times the source pass's activations) and for *-seq (the A/B).
+        size=224; blocks=4; updates=$ITERS; batch=true
+        if [ "$preset" = vggt_1b ]; then size=518; blocks=12; updates=$(( ITERS < 5 ? ITERS : 5 )); batch=false; fi
+        case "$variant" in *-seq*) batch=false ;; esac
         cat > "$D/$variant.pbtxt" <<CFG
 logging { level: "warn" }
 seed: 1
@@ -111,9 +115,10 @@ data {
   source { format: "simcol3d" root: "$D/data/synthetic" stride: 4 }
   target { format: "video" root: "$D/data/invivo" stride: 4 }
 }
-run { dir: "$D/run-$variant" device: "cuda" precision: "$precision" activation_checkpointing: $ckpt }
+run { dir: "$D/run-$variant" device: "cuda" precision: "$precision" activation_checkpointing: $ckpt
+  batch_source_microbatches: $batch }
 CFG
-        echo "### $variant (run.precision $precision, activation checkpointing $ckpt)"
+        echo "### $variant (run.precision $precision, activation checkpointing $ckpt, batched source $batch)"
         "$BIN" bench-update --config "$D/$variant.pbtxt" --random-theta0 --updates "$updates" \
           --warmup 2 --json "$R/bench-update-$variant.json" | tee "$R/bench-update-$variant.md"
       done

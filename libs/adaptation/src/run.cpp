@@ -131,6 +131,7 @@ Result<AdaptationRun> AdaptationRun::FromConfig(const config::Colon3rConfig& con
                                                           ? "run.device"
                                                           : "device"));
   ASSIGN_OR_RETURN(r.forward, TrainingForwardOptions(config, r.device));
+  r.batch_source = config.run().batch_source_microbatches();
   if (config.run().threads() > 0) at::set_num_threads(config.run().threads());
   r.run_dir = config.run().dir();
   r.checkpoints = r.run_dir / "checkpoints";
@@ -243,22 +244,81 @@ training::VggtBatch BatchOf(const data::WindowTensors& w, const at::Device& devi
 
 }  // namespace
 
-Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& m, const data::WindowTensors& w,
-                                                     const at::Device& device, bool normalize,
-                                                     const model::VggtForwardOptions& forward) {
-  ASSIGN_OR_RETURN(Prediction p, Predict(m, w, device, forward));
+namespace {
+
+// The loss dictionary of slice [first, first + 1) of a batch of predictions against window w.
+Result<std::map<std::string, at::Tensor>> LossesOfSlice(const model::VggtOutput& out,
+                                                        int64_t first,
+                                                        const data::WindowTensors& w,
+                                                        const at::Device& device, bool normalize) {
+  const auto slice = [&](const at::Tensor& t) { return t.narrow(0, first, 1); };
   training::VggtPredictions pred;
-  pred.pose_enc_list = p.out.pose_enc_list;
-  pred.depth = p.out.depth;
-  pred.depth_conf = p.out.depth_conf;
-  pred.world_points = p.out.world_points;
-  pred.world_points_conf = p.out.world_points_conf;
+  for (const at::Tensor& pose : out.pose_enc_list) pred.pose_enc_list.push_back(slice(pose));
+  pred.depth = slice(out.depth);
+  pred.depth_conf = slice(out.depth_conf);
+  pred.world_points = slice(out.world_points);
+  pred.world_points_conf = slice(out.world_points_conf);
   training::VggtBatch batch = BatchOf(w, device);
   if (normalize) {
     ASSIGN_OR_RETURN(training::VggtNormalizedBatch n, training::NormalizeVggtBatch(batch));
     batch = n.batch;
   }
   return training::ComputeVggtLosses(pred, batch);
+}
+
+}  // namespace
+
+Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& m, const data::WindowTensors& w,
+                                                     const at::Device& device, bool normalize,
+                                                     const model::VggtForwardOptions& forward) {
+  ASSIGN_OR_RETURN(Prediction p, Predict(m, w, device, forward));
+  return LossesOfSlice(p.out, 0, w, device, normalize);
+}
+
+namespace {
+
+std::vector<int64_t> SizesOf(const at::Tensor& t) {
+  return t.defined() ? t.sizes().vec() : std::vector<int64_t>{};
+}
+
+}  // namespace
+
+bool SameWindowShapes(const std::vector<const data::WindowTensors*>& windows) {
+  for (const data::WindowTensors* w : windows) {
+    const data::WindowTensors& f = *windows.front();
+    if (SizesOf(w->images) != SizesOf(f.images) || SizesOf(w->depth) != SizesOf(f.depth) ||
+        SizesOf(w->intrinsics) != SizesOf(f.intrinsics) ||
+        SizesOf(w->extrinsics) != SizesOf(f.extrinsics)) {
+      return false;
+    }
+  }
+  return true;
+}
+
+Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
+    model::Vggt& m, const std::vector<const data::WindowTensors*>& windows,
+    const at::Device& device, bool normalize, const model::VggtForwardOptions& forward) {
+  if (windows.empty()) return InvalidArgumentError("SourceLossesBatched: no windows");
+  for (size_t v = 0; v < windows.size(); ++v) {
+    if (!SameWindowShapes({windows.front(), windows[v]})) {
+      return InvalidArgumentError(
+          "source window " + std::to_string(v) + " of the batch: images " +
+          ShapeString(SizesOf(windows[v]->images)) + ", depth " +
+          ShapeString(SizesOf(windows[v]->depth)) + ", expected the shapes of window 0 (images " +
+          ShapeString(SizesOf(windows.front()->images)) + ", depth " +
+          ShapeString(SizesOf(windows.front()->depth)) + ")");
+    }
+  }
+  std::vector<at::Tensor> images;
+  for (const data::WindowTensors* w : windows) images.push_back(w->images);
+  ASSIGN_OR_RETURN(const model::VggtOutput out, m.Forward(at::stack(images).to(device), forward));
+  std::vector<std::map<std::string, at::Tensor>> losses;
+  for (size_t v = 0; v < windows.size(); ++v) {
+    ASSIGN_OR_RETURN(auto l, LossesOfSlice(out, static_cast<int64_t>(v), *windows[v], device,
+                                           normalize));
+    losses.push_back(std::move(l));
+  }
+  return losses;
 }
 
 Result<model::VggtForwardOptions> TrainingForwardOptions(const config::Colon3rConfig& config,

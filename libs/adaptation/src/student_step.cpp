@@ -191,10 +191,27 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   adam_->ZeroGrad();
   // Source terms: (1/M_s) sum_v L_src^(v) -> {LoRA, cam, depth, point}.
   const bool shared = dp_ != nullptr && dp_->ranks() > 1;
+  std::vector<const data::WindowTensors*> owned;
   for (int64_t v = 0; v < ms; ++v) {
-    if (shared && !dp_->OwnsSource(v)) continue;  // another rank's microbatch
-    ASSIGN_OR_RETURN(auto losses, SourceLoss(*student_, *in.source[v], run_.device,
-                                             run_.config.source().normalize_scale(), run_.forward));
+    if (!shared || dp_->OwnsSource(v)) owned.push_back(in.source[v]);  // else another rank's
+  }
+  const bool normalize = run_.config.source().normalize_scale();
+  if (run_.batch_source && owned.size() > 1 && SameWindowShapes(owned)) {
+    // run.batch_source_microbatches: one forward and one backward for all of them.
+    ASSIGN_OR_RETURN(auto losses, SourceLossesBatched(*student_, owned, run_.device, normalize,
+                                                      run_.forward));
+    at::Tensor objective;
+    for (const auto& l : losses) {
+      const at::Tensor o = l.at("objective") / static_cast<double>(ms);
+      objective = objective.defined() ? objective + o : o;
+    }
+    s.l_src += Item(objective);
+    RETURN_IF_ERROR(model::AccumulateGradients(objective, source_branch_));
+    owned.clear();
+  }
+  for (const data::WindowTensors* w : owned) {
+    ASSIGN_OR_RETURN(auto losses,
+                     SourceLoss(*student_, *w, run_.device, normalize, run_.forward));
     const at::Tensor objective = losses.at("objective") / static_cast<double>(ms);
     s.l_src += Item(objective);
     RETURN_IF_ERROR(model::AccumulateGradients(objective, source_branch_));

@@ -72,6 +72,7 @@ struct AdaptationRun {
   int image_size = 0;
   at::Device device = at::kCPU;
   model::VggtForwardOptions forward;  // run.precision on `device` (every model forward)
+  bool batch_source = false;          // run.batch_source_microbatches
   std::filesystem::path run_dir, checkpoints, logs;
   std::string state_path, log_path, weights_path, fingerprint;
 
@@ -110,6 +111,15 @@ Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& model,
                                                      const data::WindowTensors& window,
                                                      const at::Device& device, bool normalize,
                                                      const model::VggtForwardOptions& forward = {});
+
+// L_src of several labeled windows of one shape through one forward of batch B = windows.size():
+// each window's own loss dictionary, the losses of its slice of the batch (SourceLoss's values to
+// float rounding). InvalidArgument naming the window when the shapes differ.
+Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
+    model::Vggt& model, const std::vector<const data::WindowTensors*>& windows,
+    const at::Device& device, bool normalize, const model::VggtForwardOptions& forward = {});
+// Whether SourceLossesBatched takes these windows: the same images, depth and camera shapes.
+bool SameWindowShapes(const std::vector<const data::WindowTensors*>& windows);
 
 // The forward options of run.precision on `device`: InvalidArgument naming run.precision for
 // another value or bf16 on the CPU.
