@@ -10,6 +10,7 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <utility>
 #include <vector>
 
 #include "colon3r/geometry/cross_view.hpp"
@@ -113,11 +114,9 @@ at::Tensor GroupSquares(const std::vector<std::pair<model::ParameterGroup, at::T
     }
   }
   if (!changed.empty()) {
-    grads = [&] {
-      std::vector<at::Tensor> d = at::_foreach_sub(changed, earlier);
-      d.insert(d.end(), grads.begin(), grads.end());
-      return d;
-    }();
+    std::vector<at::Tensor> differences = at::_foreach_sub(changed, earlier);
+    differences.insert(differences.end(), grads.begin(), grads.end());
+    grads = std::move(differences);
     slots.insert(slots.begin(), changed_slots.begin(), changed_slots.end());
   }
   if (grads.empty()) return at::zeros({4}, at::kDouble);
@@ -126,8 +125,8 @@ at::Tensor GroupSquares(const std::vector<std::pair<model::ParameterGroup, at::T
   return at::zeros({4}, sq.options()).index_add_(0, index, sq).cpu();
 }
 
-// Float32 copies of a list (one multi-tensor operator): the gradients or weights to compare with
-// after a step. x * 1 is exact, signed zeros included.
+// Copies of a list in its own dtype (one multi-tensor operator): the gradients or weights to
+// compare with after a step. x * 1 is exact, signed zeros included.
 std::vector<at::Tensor> CopiesOf(at::TensorList tensors) {
   c10::NoGradGuard no_grad;
   return at::_foreach_mul(tensors, 1.0);
