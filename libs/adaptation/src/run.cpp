@@ -284,8 +284,9 @@ std::vector<int64_t> SizesOf(const at::Tensor& t) {
 }  // namespace
 
 bool SameWindowShapes(const std::vector<const data::WindowTensors*>& windows) {
+  if (windows.empty()) return true;
+  const data::WindowTensors& f = *windows.front();
   for (const data::WindowTensors* w : windows) {
-    const data::WindowTensors& f = *windows.front();
     if (SizesOf(w->images) != SizesOf(f.images) || SizesOf(w->depth) != SizesOf(f.depth) ||
         SizesOf(w->intrinsics) != SizesOf(f.intrinsics) ||
         SizesOf(w->extrinsics) != SizesOf(f.extrinsics)) {

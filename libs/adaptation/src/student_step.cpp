@@ -158,12 +158,23 @@ Result<std::unique_ptr<StudentTrainer>> StudentTrainer::Create(const AdaptationR
       lora_a[key.substr(0, key.size() - a.size())] = p;
     }
   }
+  // The adapters grouped by shape, for ||scale B A|| batched per shape (StepAndMeasureLora).
+  std::map<std::vector<int64_t>, size_t> group_of_shape;
   for (const auto& [key, p] : t->trainable_) {
     const std::string b = ".lora_B";
     if (key.size() > b.size() && key.compare(key.size() - b.size(), b.size(), b) == 0) {
       auto it = lora_a.find(key.substr(0, key.size() - b.size()));
-      if (it != lora_a.end()) t->adapters_.emplace_back(it->second, p);
+      if (it == lora_a.end()) continue;
+      std::vector<int64_t> shape = it->second.sizes().vec();
+      for (const int64_t d : p.sizes()) shape.push_back(d);
+      const auto [g, added] = group_of_shape.emplace(shape, t->adapter_groups_.size());
+      if (added) t->adapter_groups_.emplace_back();
+      t->adapter_groups_[g->second].first.push_back(it->second);
+      t->adapter_groups_[g->second].second.push_back(p);
     }
+  }
+  for (const auto& [group, p] : t->grouped_) {
+    if (group == model::ParameterGroup::kLora) t->lora_.push_back(p);
   }
   if (run.traits.target) {
     ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> reference, LoadReference(run));
@@ -194,27 +205,7 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   for (int64_t v = 0; v < ms; ++v) {
     if (!shared || dp_->OwnsSource(v)) owned.push_back(in.source[v]);  // else another rank's
   }
-  const bool normalize = run_.config.source().normalize_scale();
-  if (run_.batch_source && owned.size() > 1 && SameWindowShapes(owned)) {
-    // run.batch_source_microbatches: one forward and one backward for all of them.
-    ASSIGN_OR_RETURN(auto losses, SourceLossesBatched(*student_, owned, run_.device, normalize,
-                                                      run_.forward));
-    at::Tensor objective;
-    for (const auto& l : losses) {
-      const at::Tensor o = l.at("objective") / static_cast<double>(ms);
-      objective = objective.defined() ? objective + o : o;
-    }
-    s.l_src += Item(objective);
-    RETURN_IF_ERROR(model::AccumulateGradients(objective, source_branch_));
-    owned.clear();
-  }
-  for (const data::WindowTensors* w : owned) {
-    ASSIGN_OR_RETURN(auto losses,
-                     SourceLoss(*student_, *w, run_.device, normalize, run_.forward));
-    const at::Tensor objective = losses.at("objective") / static_cast<double>(ms);
-    s.l_src += Item(objective);
-    RETURN_IF_ERROR(model::AccumulateGradients(objective, source_branch_));
-  }
+  RETURN_IF_ERROR(AccumulateSourceTerms(owned, ms, s));
   if (shared) {
     // The source gradient and loss of the whole update: the sum of every rank's microbatches.
     std::vector<at::Tensor> parts = DefinedGrads();
@@ -331,6 +322,31 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   return s;
 }
 
+// One pass per window, or one pass of batch M_s for all of them (run.batch_source_microbatches,
+// windows of one shape): (1/M_s) L_src of each into the source branch's gradients and s.l_src.
+Status StudentTrainer::AccumulateSourceTerms(const std::vector<const data::WindowTensors*>& owned,
+                                             int64_t ms, GateStats& s) {
+  std::vector<std::vector<const data::WindowTensors*>> passes;
+  if (run_.batch_source && !owned.empty() && SameWindowShapes(owned)) {
+    passes.push_back(owned);
+  } else {
+    for (const data::WindowTensors* w : owned) passes.push_back({w});
+  }
+  for (const auto& pass : passes) {
+    ASSIGN_OR_RETURN(auto losses,
+                     SourceLossesBatched(*student_, pass, run_.device,
+                                         run_.config.source().normalize_scale(), run_.forward));
+    at::Tensor objective;
+    for (const auto& l : losses) {
+      const at::Tensor o = l.at("objective") / static_cast<double>(ms);
+      objective = objective.defined() ? objective + o : o;
+    }
+    s.l_src += Item(objective);
+    RETURN_IF_ERROR(model::AccumulateGradients(objective, source_branch_));
+  }
+  return OkStatus();
+}
+
 std::vector<at::Tensor> StudentTrainer::DefinedGrads() const {
   std::vector<at::Tensor> out;
   for (const auto& [group, p] : grouped_) {
@@ -366,40 +382,26 @@ Result<std::vector<at::Tensor>> StudentTrainer::ShareTargetGradient(const at::Te
 }
 
 void StudentTrainer::StepAndMeasureLora(GateStats& s) {
-  std::vector<at::Tensor> lora;
-  for (const auto& [group, p] : grouped_) {
-    if (group == model::ParameterGroup::kLora) lora.push_back(p.detach());
-  }
-  const std::vector<at::Tensor> before = CopiesOf(lora);
+  const std::vector<at::Tensor> before = CopiesOf(lora_);
   adam_->Step(s.lr);
   c10::NoGradGuard no_grad;
-  if (!lora.empty()) {
+  if (!lora_.empty()) {
     // p_after - p_before in float32 is exact wherever the step is below p (Sterbenz) and where
     // p_before is 0 (lora_B's start); float64 from the norms on.
     s.gradients.lora_step =
-        std::sqrt(SquaredNorms(at::_foreach_sub(lora, before)).sum().item<double>());
+        std::sqrt(SquaredNorms(at::_foreach_sub(lora_, before)).sum().item<double>());
   }
+  if (adapter_groups_.empty()) return;
   // || scale * B A ||_F^2 = scale^2 * sum((B^T B) o (A A^T)): two rank x rank Gram matrices per
   // adapter instead of the out x in product, batched over the adapters of one shape.
-  std::map<std::vector<int64_t>, std::pair<std::vector<at::Tensor>, std::vector<at::Tensor>>>
-      by_shape;
-  for (const auto& [a, b] : adapters_) {
-    std::vector<int64_t> key = a.sizes().vec();
-    for (const int64_t d : b.sizes()) key.push_back(d);
-    auto& [as, bs] = by_shape[key];
-    as.push_back(a.detach());
-    bs.push_back(b.detach());
-  }
-  if (by_shape.empty()) return;
-  const double scale = run_.lora.alpha / static_cast<double>(run_.lora.rank);
   at::Tensor delta_sq;
-  for (const auto& [shape, ab] : by_shape) {
-    const at::Tensor a = at::stack(ab.first).to(at::kDouble);   // [n, r, in]
-    const at::Tensor b = at::stack(ab.second).to(at::kDouble);  // [n, out, r]
-    const at::Tensor sq =
-        at::bmm(b.transpose(1, 2), b).mul_(at::bmm(a, a.transpose(1, 2))).sum();
+  for (const auto& [as, bs] : adapter_groups_) {
+    const at::Tensor a = at::stack(as).to(at::kDouble);  // [n, r, in]
+    const at::Tensor b = at::stack(bs).to(at::kDouble);  // [n, out, r]
+    const at::Tensor sq = at::bmm(b.transpose(1, 2), b).mul_(at::bmm(a, a.transpose(1, 2))).sum();
     delta_sq = delta_sq.defined() ? delta_sq + sq : sq;
   }
+  const double scale = run_.lora.alpha / static_cast<double>(run_.lora.rank);
   s.gradients.lora_delta = std::abs(scale) * std::sqrt(delta_sq.item<double>());
 }
 

@@ -93,6 +93,9 @@ class StudentTrainer {
 
  private:
   explicit StudentTrainer(const AdaptationRun& run) : run_(run) {}
+  // The source terms of this rank's windows `owned` (of M_s = ms in all): gradients, s.l_src.
+  Status AccumulateSourceTerms(const std::vector<const data::WindowTensors*>& owned, int64_t ms,
+                               GateStats& s);
   // adam_->Step, recording the LoRA parameters' change and LoRA's weight change in s.gradients.
   void StepAndMeasureLora(GateStats& s);
   // Every trainable tensor's gradient (zeros where none), in grouped_ order; and the reverse.
@@ -106,10 +109,11 @@ class StudentTrainer {
   std::shared_ptr<model::Vggt> student_;
   model::NamedTensors trainable_;
   std::vector<at::Tensor> source_branch_, target_branch_;
-  // Gradient routing (GateStats::gradients): each trainable tensor's group, and the adapters'
-  // (lora_A, lora_B) pairs.
+  // Gradient routing (GateStats::gradients): each trainable tensor's group, the LoRA tensors, and
+  // the adapters grouped by shape: (their lora_A's, their lora_B's).
   std::vector<std::pair<model::ParameterGroup, at::Tensor>> grouped_;
-  std::vector<std::pair<at::Tensor, at::Tensor>> adapters_;
+  std::vector<at::Tensor> lora_;
+  std::vector<std::pair<std::vector<at::Tensor>, std::vector<at::Tensor>>> adapter_groups_;
   DataParallel* dp_ = nullptr;
   GradientNorms target_norms_;
   std::unique_ptr<training::AdamW> adam_;
