@@ -71,6 +71,40 @@ at::Tensor ModeWeights(const ModeTraits& traits, const reliability::TeacherRelia
   return w;
 }
 
+// The target's reliability and loss weights from the teacher's map and the student's (detached)
+// depth; an unusable map gives the invalid-teacher fallback: every weight 0, every pair present,
+// so that the loss stays connected to the graph.
+struct TargetWeights {
+  reliability::TeacherReliability teacher;
+  reliability::Reliability combined;
+  at::Tensor w;
+};
+
+Result<TargetWeights> WeightsOfMap(const ReliabilityMap& map, const at::Tensor& student_depth,
+                                   const ModeTraits& traits,
+                                   const reliability::ReliabilityOptions& options) {
+  TargetWeights out;
+  if (map.usable) {
+    out.teacher = map.ToTeacher();
+    ASSIGN_OR_RETURN(out.combined,
+                     reliability::CombineWithStudent(out.teacher, student_depth, options));
+    out.w = ModeWeights(traits, out.teacher, out.combined);
+    return out;
+  }
+  const int64_t frames = map.frames;
+  const at::TensorOptions opts = student_depth.options().requires_grad(false);
+  out.teacher.pairs = geometry::AllDirectedPairs(frames);
+  const int64_t pairs = frames * (frames - 1);
+  out.teacher.pixels = at::zeros({pairs, map.height, map.width, 2}, opts);
+  out.teacher.transferred_depth = at::zeros({pairs, map.height, map.width}, opts);
+  out.teacher.mask = at::zeros({pairs, map.height, map.width}, opts.dtype(at::kBool));
+  out.w = at::zeros({pairs, map.height, map.width}, opts);
+  out.combined.w_seq = false;
+  out.combined.rho_n = std::numeric_limits<double>::quiet_NaN();
+  out.combined.reason = map.unusable_reason;
+  return out;
+}
+
 // The routing record's slot of a group (lora, camera, depth, point), or -1 for a from-scratch
 // aggregator (not a group of the record).
 int SlotOf(model::ParameterGroup group) {
@@ -206,40 +240,27 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
     if (!shared || dp_->OwnsSource(v)) owned.push_back(in.source[v]);  // else another rank's
   }
   RETURN_IF_ERROR(AccumulateSourceTerms(owned, ms, s));
-  if (shared) {
-    // The source gradient and loss of the whole update: the sum of every rank's microbatches.
-    std::vector<at::Tensor> parts = DefinedGrads();
-    parts.push_back(at::full({1}, s.l_src, at::TensorOptions().dtype(at::kDouble)));
-    RETURN_IF_ERROR(dp_->AllReduceSum(parts));
-    s.l_src = parts.back().item<double>();
-    parts.pop_back();
-    SetGrads(parts);
-  }
+  if (shared) RETURN_IF_ERROR(SumSourceOverRanks(s));
   s.loss = s.l_src;
   s.gradients.measured = true;
   s.gradients.source = NormsOf(GroupSquares(grouped_));
-  if (!run_.traits.target) {
-    StepAndMeasureLora(s);
-    return s;
-  }
-  if (shared && !dp_->OwnsTarget()) {
+  if (run_.traits.target && shared && !dp_->OwnsTarget()) {
     // The target microbatch is rank 0's: take its gradient (this rank adds zeros), then step.
     ASSIGN_OR_RETURN(std::vector<at::Tensor> target, ShareTargetGradient(nullptr));
     (void)target;
-    StepAndMeasureLora(s);
-    return s;
+  } else if (run_.traits.target) {
+    RETURN_IF_ERROR(CheckTargetInputs(in));
+    return TargetTermsAndStep(in, s);
   }
-  if (in.target == nullptr || in.reliability == nullptr) {
-    return InvalidArgumentError("update " + std::to_string(k) + " of mode " + run_.name +
-                                ": needs a target window and its teacher reliability map");
-  }
+  StepAndMeasureLora(s);
+  return s;
+}
+
+// The target part of an update: the teacher's map of in.target against the student's depth, the
+// cross-view and anchor losses into the target branch's gradients, the step, and the gate's
+// Delta_scale on the same window after it.
+Result<GateStats> StudentTrainer::TargetTermsAndStep(const StudentInputs& in, GateStats& s) {
   const ReliabilityMap& map = *in.reliability;
-  if (map.update != k || map.window_index != in.target_index) {
-    return InvalidArgumentError("update " + std::to_string(k) + ": reliability map of update " +
-                                std::to_string(map.update) + " window " +
-                                std::to_string(map.window_index) + ", expected window " +
-                                std::to_string(in.target_index));
-  }
   s.target = true;
   s.target_window = in.target_index;
   s.teacher_version_used = map.teacher_version;
@@ -247,40 +268,20 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   const data::WindowTensors& tw = *in.target;
   ASSIGN_OR_RETURN(const at::Tensor ref_depth, reference_->Depth(in.target_index, tw));
   ASSIGN_OR_RETURN(Prediction sp, Predict(*student_, tw, run_.device, run_.forward));
-
-  reliability::TeacherReliability tr;
-  reliability::Reliability rel;
-  at::Tensor w;
-  if (map.usable) {
-    tr = map.ToTeacher();
-    ASSIGN_OR_RETURN(rel, reliability::CombineWithStudent(tr, sp.depth.detach(), run_.reliability));
-    w = ModeWeights(run_.traits, tr, rel);
-  } else {
-    // The invalid-teacher fallback: every weight 0, the loss still connected to the graph.
-    const int64_t frames = map.frames;
-    const at::TensorOptions opts = sp.depth.options().requires_grad(false);
-    tr.pairs = geometry::AllDirectedPairs(frames);
-    const int64_t pairs = frames * (frames - 1);
-    tr.pixels = at::zeros({pairs, map.height, map.width, 2}, opts);
-    tr.transferred_depth = at::zeros({pairs, map.height, map.width}, opts);
-    tr.mask = at::zeros({pairs, map.height, map.width}, opts.dtype(at::kBool));
-    w = at::zeros({pairs, map.height, map.width}, opts);
-    rel.w_seq = false;
-    rel.rho_n = std::numeric_limits<double>::quiet_NaN();
-    rel.reason = map.unusable_reason;
-  }
-  s.s_k = w.mean().item<double>();
+  ASSIGN_OR_RETURN(const TargetWeights weights,
+                   WeightsOfMap(map, sp.depth.detach(), run_.traits, run_.reliability));
+  s.s_k = weights.w.mean().item<double>();
   geometry::CrossViewTransfer transfer;
-  transfer.pairs = tr.pairs;
-  transfer.pixels = tr.pixels;
-  transfer.depth = tr.transferred_depth;
-  transfer.valid = tr.mask;
+  transfer.pairs = weights.teacher.pairs;
+  transfer.pixels = weights.teacher.pixels;
+  transfer.depth = weights.teacher.transferred_depth;
+  transfer.valid = weights.teacher.mask;
   ASSIGN_OR_RETURN(training::CrossViewLoss cv,
-                   training::ComputeCrossViewLoss(sp.depth, transfer, w));
+                   training::ComputeCrossViewLoss(sp.depth, transfer, weights.w));
   ASSIGN_OR_RETURN(at::Tensor l_anc, training::ComputeAnchorLoss(sp.depth, ref_depth, {}));
   const at::Tensor l_tgt =
       s.lambda_t * (cv.loss + run_.config.adaptation().lambda_anc() * l_anc);
-  if (shared) {
+  if (dp_ != nullptr && dp_->ranks() > 1) {
     // The target gradient alone (the grads cleared first), shared with the other ranks, then
     // added to the source sum: the same float32 addition as the single-rank path below.
     ASSIGN_OR_RETURN(const std::vector<at::Tensor> target, ShareTargetGradient(&l_tgt));
@@ -288,38 +289,67 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
     (void)target;
   } else {
     // The target part = total - source: the source gradients copied first (one operator).
-    std::vector<at::Tensor> source_grads(grouped_.size());
-    {
-      std::vector<size_t> at_index;
-      std::vector<at::Tensor> defined;
-      for (size_t i = 0; i < grouped_.size(); ++i) {
-        const at::Tensor& g = grouped_[i].second.grad();
-        if (g.defined()) {
-          at_index.push_back(i);
-          defined.push_back(g);
-        }
-      }
-      std::vector<at::Tensor> copies = CopiesOf(defined);
-      for (size_t j = 0; j < at_index.size(); ++j) source_grads[at_index[j]] = std::move(copies[j]);
-    }
+    const std::vector<at::Tensor> source_grads = GradCopies();
     RETURN_IF_ERROR(model::AccumulateGradients(l_tgt, target_branch_));
     s.gradients.target = NormsOf(GroupSquares(grouped_, &source_grads));
   }
   s.loss += Item(l_tgt);
   StepAndMeasureLora(s);
-  // The gate's Delta_scale: the post-update student on the same window against the reference.
   s.delta_scale = std::numeric_limits<double>::quiet_NaN();
-  if (k > run_.gate.hold_updates) {
+  if (s.update > run_.gate.hold_updates) {
     c10::NoGradGuard no_grad;
     ASSIGN_OR_RETURN(Prediction post, Predict(*student_, tw, run_.device, run_.forward));
     ASSIGN_OR_RETURN(s.delta_scale, training::ScaleDrift(post.depth, ref_depth, {}));
   }
   s.l_cv = Item(cv.loss);
   s.l_anc = Item(l_anc);
-  s.w_seq = rel.w_seq;
-  s.rho_n = rel.rho_n;
-  s.w_seq_reason = rel.reason;
+  s.w_seq = weights.combined.w_seq;
+  s.rho_n = weights.combined.rho_n;
+  s.w_seq_reason = weights.combined.reason;
   return s;
+}
+
+Status StudentTrainer::CheckTargetInputs(const StudentInputs& in) const {
+  const std::string update = "update " + std::to_string(in.update);
+  if (in.target == nullptr || in.reliability == nullptr) {
+    return InvalidArgumentError(update + " of mode " + run_.name +
+                                ": needs a target window and its teacher reliability map");
+  }
+  const ReliabilityMap& map = *in.reliability;
+  if (map.update != in.update || map.window_index != in.target_index) {
+    return InvalidArgumentError(update + ": reliability map of update " +
+                                std::to_string(map.update) + " window " +
+                                std::to_string(map.window_index) + ", expected window " +
+                                std::to_string(in.target_index));
+  }
+  return OkStatus();
+}
+
+Status StudentTrainer::SumSourceOverRanks(GateStats& s) {
+  // The source gradient and loss of the whole update: the sum of every rank's microbatches.
+  std::vector<at::Tensor> parts = DefinedGrads();
+  parts.push_back(at::full({1}, s.l_src, at::TensorOptions().dtype(at::kDouble)));
+  RETURN_IF_ERROR(dp_->AllReduceSum(parts));
+  s.l_src = parts.back().item<double>();
+  parts.pop_back();
+  SetGrads(parts);
+  return OkStatus();
+}
+
+std::vector<at::Tensor> StudentTrainer::GradCopies() const {
+  std::vector<at::Tensor> out(grouped_.size());
+  std::vector<size_t> at_index;
+  std::vector<at::Tensor> defined;
+  for (size_t i = 0; i < grouped_.size(); ++i) {
+    const at::Tensor& g = grouped_[i].second.grad();
+    if (g.defined()) {
+      at_index.push_back(i);
+      defined.push_back(g);
+    }
+  }
+  std::vector<at::Tensor> copies = CopiesOf(defined);
+  for (size_t j = 0; j < at_index.size(); ++j) out[at_index[j]] = std::move(copies[j]);
+  return out;
 }
 
 // One pass per window, or one pass of batch M_s for all of them (run.batch_source_microbatches,

@@ -96,6 +96,14 @@ class StudentTrainer {
   // The source terms of this rank's windows `owned` (of M_s = ms in all): gradients, s.l_src.
   Status AccumulateSourceTerms(const std::vector<const data::WindowTensors*>& owned, int64_t ms,
                                GateStats& s);
+  // Data-parallel: the source gradients and s.l_src summed over the ranks.
+  Status SumSourceOverRanks(GateStats& s);
+  // InvalidArgument unless `in` has a target window and the teacher map of that window and update.
+  Status CheckTargetInputs(const StudentInputs& in) const;
+  // The target terms of `in` (checked), the step and the gate's Delta_scale; completes `s`.
+  Result<GateStats> TargetTermsAndStep(const StudentInputs& in, GateStats& s);
+  // Float32 copies of the trainable tensors' gradients, in grouped_ order (undefined where none).
+  std::vector<at::Tensor> GradCopies() const;
   // adam_->Step, recording the LoRA parameters' change and LoRA's weight change in s.gradients.
   void StepAndMeasureLora(GateStats& s);
   // Every trainable tensor's gradient (zeros where none), in grouped_ order; and the reverse.
