@@ -5,6 +5,7 @@ colon3r_add_library(model
   SOURCES src/vggt_config.cpp src/layers.cpp src/aggregator.cpp src/camera_head.cpp
           src/dpt_head.cpp src/vggt.cpp src/checkpoint.cpp src/lora.cpp
           src/parameter_groups.cpp src/checkpoint_manifest.cpp src/vggt_graph.cpp
+          src/vggt_training_graph.cpp
   PUBLIC_DEPS colon3r::core colon3r::tensor colon3r::geometry colon3r::idl_proto
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
 # Written into checkpoint manifests (one file, so that a version bump recompiles only it).

@@ -12,6 +12,7 @@
 #include <cmath>
 #include <map>
 #include <string>
+#include <vector>
 
 #include "colon3r/adaptation/run.hpp"
 #include "colon3r/adaptation/teacher.hpp"
@@ -25,6 +26,7 @@
 #include "colon3r/model/vggt_config.hpp"
 #include "colon3r/reliability/reliability.hpp"
 #include "colon3r/testing/paths.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 
 namespace colon3r::adaptation {
@@ -408,6 +410,84 @@ TEST_F(StudentStepTest, AReliabilityMapSurvivesItsWireFormAndRefusesAWrongDtype)
   EXPECT_THAT(back.SetTensors(wire),
               ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
                                            HasSubstr("tensors[w_pix]")));
+}
+
+TEST_F(StudentStepTest, CudaGraphTrainingIsRefusedOffCudaAndWithCheckpointingNamingTheField) {
+  config::Colon3rConfig c = Config("colon3r");
+  c.mutable_run()->set_cuda_graph_training(true);
+  AdaptationRunOptions o;
+  o.init_weights = theta0_;
+  EXPECT_THAT(AdaptationRun::FromConfig(c, o),
+              ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
+                                           HasSubstr("run.cuda_graph_training: needs a CUDA")));
+  if (!CudaAvailable()) return;
+  c.mutable_run()->set_device("cuda");
+  c.mutable_run()->set_activation_checkpointing(true);
+  EXPECT_THAT(AdaptationRun::FromConfig(c, o),
+              ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
+                                           HasSubstr("run.activation_checkpointing")));
+}
+
+TEST_F(StudentStepTest, CudaGraphTrainingStepsLikeEager) {
+  // run.cuda_graph_training: the student's forward and backward replayed as CUDA graphs (the
+  // batched source pass, the target pass, the no-grad forward of Delta_scale) give the updates of
+  // the eager student: the statistics within 1e-4 relative, every parameter within 1e-4 of its
+  // scale after three updates of the full colon3r mode.
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const data::WindowTensors second = OtherWindow(21, kFrames);
+  struct Outcome {
+    std::vector<GateStats> stats;
+    std::map<std::string, at::Tensor> parameters;
+  };
+  const auto train = [&](bool graphs) -> Result<Outcome> {
+    config::Colon3rConfig c = Config("colon3r");
+    c.mutable_adaptation()->set_source_microbatches(2);
+    c.mutable_run()->set_device("cuda");
+    c.mutable_run()->set_batch_source_microbatches(true);
+    c.mutable_run()->set_cuda_graph_training(graphs);
+    AdaptationRunOptions o;
+    o.init_weights = theta0_;
+    ASSIGN_OR_RETURN(const AdaptationRun run, AdaptationRun::FromConfig(c, o));
+    EXPECT_EQ(run.cuda_graphs, graphs);
+    ASSIGN_OR_RETURN(auto trainer, StudentTrainer::Create(run));
+    ASSIGN_OR_RETURN(ReliabilityMap map, Map(run));
+    EXPECT_TRUE(map.usable);
+    Outcome out;
+    for (int64_t k = 1; k <= 3; ++k) {
+      StudentInputs in;
+      in.update = k;
+      in.source = {&source_, &second};
+      in.source_indices = {0, 1};
+      in.target = &target_;
+      in.target_index = 0;
+      map.update = k;
+      in.reliability = &map;
+      ASSIGN_OR_RETURN(GateStats s, trainer->Step(in));
+      out.stats.push_back(s);
+    }
+    out.parameters = Parameters(trainer->student());
+    return out;
+  };
+  ASSERT_OK_AND_ASSIGN(const Outcome eager, train(false));
+  ASSERT_OK_AND_ASSIGN(const Outcome graphs, train(true));
+  const auto near = [](double a, double b) { return std::abs(a - b) <= 1e-4 * std::abs(b) + 1e-9; };
+  for (size_t k = 0; k < eager.stats.size(); ++k) {
+    const GateStats& e = eager.stats[k];
+    const GateStats& g = graphs.stats[k];
+    EXPECT_TRUE(g.target) << "update " << k + 1;
+    EXPECT_TRUE(near(g.l_src, e.l_src)) << "update " << k + 1 << ": " << g.l_src << " vs " << e.l_src;
+    EXPECT_TRUE(near(g.l_cv, e.l_cv)) << "update " << k + 1 << ": " << g.l_cv << " vs " << e.l_cv;
+    EXPECT_TRUE(near(g.l_anc, e.l_anc)) << "update " << k + 1;
+    EXPECT_TRUE(near(g.s_k, e.s_k)) << "update " << k + 1;
+    EXPECT_TRUE(near(g.delta_scale, e.delta_scale)) << "update " << k + 1;
+    EXPECT_TRUE(near(g.gradients.target.depth, e.gradients.target.depth)) << "update " << k + 1;
+  }
+  for (const auto& [key, p] : eager.parameters) {
+    const at::Tensor q = graphs.parameters.at(key).cpu().to(at::kDouble);
+    const at::Tensor r = p.cpu().to(at::kDouble);
+    const double scale = r.abs().max().item<double>();
+    EXPECT_LE((q - r).abs().max().item<double>(), 1e-4 * scale + 1e-12) << key;
+  }
 }
 
 }  // namespace

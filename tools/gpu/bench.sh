@@ -10,7 +10,8 @@
 #            in bf16 autocast (run.precision); VGGT-1B's bf16 once more with
 #            run.activation_checkpointing (the student card's peak memory); COLON3R_BENCH_UPDATES
 #            picks variants (default: small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt;
-#            `small` runs with run.batch_source_microbatches, a *-seq variant without it);
+#            `small` runs with run.batch_source_microbatches, a *-seq variant without it, a
+#            *-graph variant with run.cuda_graph_training);
 #   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the heads'
 #            two switches (off by default until measured) off, then the three heads on three
 #            CUDA streams (COLON3R_CONCURRENT_HEADS), channels-last token maps in the DPT heads
@@ -101,6 +102,8 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
         size=224; blocks=4; updates=$ITERS; batch=true
         if [ "$preset" = vggt_1b ]; then size=518; blocks=12; updates=$(( ITERS < 5 ? ITERS : 5 )); batch=false; fi
         case "$variant" in *-seq*) batch=false ;; esac
+        # run.cuda_graph_training: the student's forward and backward replayed as CUDA graphs.
+        graphs=false; case "$variant" in *-graph*) graphs=true ;; esac
         cat > "$D/$variant.pbtxt" <<CFG
 logging { level: "warn" }
 seed: 1
@@ -116,11 +119,13 @@ data {
   target { format: "video" root: "$D/data/invivo" stride: 4 }
 }
 run { dir: "$D/run-$variant" device: "cuda" precision: "$precision" activation_checkpointing: $ckpt
-  batch_source_microbatches: $batch }
+  batch_source_microbatches: $batch cuda_graph_training: $graphs }
 CFG
-        echo "### $variant (run.precision $precision, activation checkpointing $ckpt, batched source $batch)"
+        echo "### $variant (run.precision $precision, activation checkpointing $ckpt, batched source $batch, CUDA graphs $graphs)"
+        # A variant that fails (out of memory, a capture error) leaves the others their turn.
         "$BIN" bench-update --config "$D/$variant.pbtxt" --random-theta0 --updates "$updates" \
-          --warmup 2 --json "$R/bench-update-$variant.json" | tee "$R/bench-update-$variant.md"
+          --warmup 2 --json "$R/bench-update-$variant.json" | tee "$R/bench-update-$variant.md" ||
+          echo "gpu/bench: update variant $variant failed (rc $?)"
       done
       ;;
     *) echo "gpu/bench: unknown part '$part' (predict, heads, split, update, reliability, ceiling)" >&2; exit 2 ;;

@@ -45,7 +45,7 @@ trap pack EXIT
 L=$PWD/.deps/root/usr/lib/x86_64-linux-gnu
 STEPS=${COLON3R_SESSION_STEPS:-gtest predict heads reliability update}
 # Only what the steps run is built (the whole tree took 378 s of a 600 s call on an H100 host).
-targets="colon3r model_test tensor_test reliability_test"
+targets="colon3r model_test tensor_test reliability_test adaptation_test"
 case " $STEPS " in *" probe "*)
   targets="$targets colon3r-ingest colon3r-teacher colon3r-reliability colon3r-student colon3r-gate colon3r-mapper" ;;
 esac
@@ -60,20 +60,28 @@ for step in $STEPS; do
   if [ "$left" -lt 20 ]; then echo "gpu/session: $step not run (no time left)"; continue; fi
   # Each step's cap, so that a slow one leaves the later ones their turn.
   case "$step" in
-    gtest) cap=90 ;; probe) cap=170 ;; paper) cap=240 ;; *) cap=200 ;;
+    gtest) cap=150 ;; probe) cap=170 ;; paper) cap=240 ;; *) cap=200 ;;
   esac
   [ "$left" -gt "$cap" ] && left=$cap
   mkdir -p "$OUT/$step"
   s=$(date +%s)
   if [ "$step" = gtest ]; then
     B=${COLON3R_BUILD_DIR:-build-gpu}/tests
-    # model_test's GPU tests, then tensor_test's (the stream fork / join, the operator census).
-    timeout -k 5 "$left" "$B/model_test" --gtest_filter="${COLON3R_SESSION_GTEST:-*Cuda*:*Fused*:*Concurrent*}" \
-      --gtest_brief=1 > "$OUT/$step/table.md" 2> "$OUT/$step/stderr.log" &&
-      timeout -k 5 60 "$B/tensor_test" --gtest_filter='RunConcurrently.*:OpCensus.*' \
-        --gtest_brief=1 >> "$OUT/$step/table.md" 2>> "$OUT/$step/stderr.log" &&
-      timeout -k 5 60 "$B/reliability_test" --gtest_filter='*Cuda*:*Fused*' \
-        --gtest_brief=1 >> "$OUT/$step/table.md" 2>> "$OUT/$step/stderr.log"
+    # model_test's GPU tests, the training graphs' (alone: a crash there must not take the
+    # others), then tensor_test's (the stream fork / join, the operator census) and
+    # reliability_test's, each run whatever the one before gave; rc is the first failure's.
+    rc_all=0
+    gt() {  # binary, filter: appends to the step's table and log
+      timeout -k 5 "$1" "$B/$2" --gtest_filter="$3" --gtest_brief=1 \
+        >> "$OUT/$step/table.md" 2>> "$OUT/$step/stderr.log" || { r=$?; [ "$rc_all" = 0 ] && rc_all=$r; }
+    }
+    : > "$OUT/$step/table.md"
+    gt "$left" model_test "${COLON3R_SESSION_GTEST:-*Cuda*:*Fused*:*Concurrent*}:-*TrainingGraph*"
+    gt 60 model_test '*TrainingGraph*'
+    gt 60 tensor_test 'RunConcurrently.*:OpCensus.*'
+    gt 60 reliability_test '*Cuda*:*Fused*'
+    gt 90 adaptation_test '*Cuda*'
+    (exit "$rc_all")
   elif [ "$step" = profile ]; then
     B=${COLON3R_BUILD_DIR:-build-gpu}
     {
@@ -109,6 +117,7 @@ for step in $STEPS; do
     if [ -z "$failed" ] || echo "$failed" | grep -q 'Heads\|RunConcurrently'; then export COLON3R_CONCURRENT_HEADS=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'FusedPixelTerms'; then export COLON3R_FUSED_RELIABILITY=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'ChannelsLast'; then export COLON3R_CHANNELS_LAST_HEADS=off; fi
+    if [ -z "$failed" ] || echo "$failed" | grep -q 'TrainingGraph'; then export COLON3R_CUDA_GRAPH_TRAINING=off; fi
     echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=${COLON3R_FUSED_QK_NORM_ROPE:-on} COLON3R_CONCURRENT_HEADS=${COLON3R_CONCURRENT_HEADS:-on} COLON3R_FUSED_RELIABILITY=${COLON3R_FUSED_RELIABILITY:-on} COLON3R_CHANNELS_LAST_HEADS=${COLON3R_CHANNELS_LAST_HEADS:-on}"
   fi
   cat "$OUT/$step/table.md"; tail -5 "$OUT/$step/stderr.log"

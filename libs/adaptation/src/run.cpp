@@ -10,6 +10,7 @@
 #include "colon3r/core/safetensors.hpp"
 #include "colon3r/model/checkpoint.hpp"
 #include "colon3r/model/parameter_groups.hpp"
+#include "colon3r/model/vggt_training_graph.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #include "colon3r/training/schedules.hpp"
 #include "colon3r/training/vggt_normalization.hpp"
@@ -132,6 +133,17 @@ Result<AdaptationRun> AdaptationRun::FromConfig(const config::Colon3rConfig& con
                                                           : "device"));
   ASSIGN_OR_RETURN(r.forward, TrainingForwardOptions(config, r.device));
   r.batch_source = config.run().batch_source_microbatches();
+  const bool graphs = config.run().cuda_graph_training();
+  if (graphs && !r.device.is_cuda()) {
+    return InvalidArgumentError("run.cuda_graph_training: needs a CUDA run.device, got '" +
+                                device_text + "'");
+  }
+  if (graphs && r.forward.activation_checkpointing) {
+    return InvalidArgumentError(
+        "run.cuda_graph_training: not with run.activation_checkpointing (a graph keeps every "
+        "activation, so checkpointing would save no memory): turn one off");
+  }
+  r.cuda_graphs = graphs && model::CudaGraphTrainingEnabled();
   if (config.run().threads() > 0) at::set_num_threads(config.run().threads());
   r.run_dir = config.run().dir();
   r.checkpoints = r.run_dir / "checkpoints";
@@ -223,8 +235,13 @@ Result<std::shared_ptr<model::Vggt>> LoadReference(const AdaptationRun& run) {
 
 Result<Prediction> Predict(model::Vggt& m, const data::WindowTensors& w, const at::Device& device,
                            const model::VggtForwardOptions& forward) {
+  return Predict([&](const at::Tensor& images) { return m.Forward(images, forward); }, w, device);
+}
+
+Result<Prediction> Predict(const ModelForward& forward, const data::WindowTensors& w,
+                           const at::Device& device) {
   Prediction p;
-  ASSIGN_OR_RETURN(p.out, m.Forward(w.images.to(device).unsqueeze(0), forward));
+  ASSIGN_OR_RETURN(p.out, forward(w.images.to(device).unsqueeze(0)));
   p.depth = p.out.depth.squeeze(0).squeeze(-1);
   return p;
 }
@@ -299,6 +316,13 @@ bool SameWindowShapes(const std::vector<const data::WindowTensors*>& windows) {
 Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
     model::Vggt& m, const std::vector<const data::WindowTensors*>& windows,
     const at::Device& device, bool normalize, const model::VggtForwardOptions& forward) {
+  return SourceLossesBatched([&](const at::Tensor& images) { return m.Forward(images, forward); },
+                             windows, device, normalize);
+}
+
+Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
+    const ModelForward& forward, const std::vector<const data::WindowTensors*>& windows,
+    const at::Device& device, bool normalize) {
   if (windows.empty()) return InvalidArgumentError("SourceLossesBatched: no windows");
   for (size_t v = 0; v < windows.size(); ++v) {
     if (!SameWindowShapes({windows.front(), windows[v]})) {
@@ -312,7 +336,7 @@ Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
   }
   std::vector<at::Tensor> images;
   for (const data::WindowTensors* w : windows) images.push_back(w->images);
-  ASSIGN_OR_RETURN(const model::VggtOutput out, m.Forward(at::stack(images).to(device), forward));
+  ASSIGN_OR_RETURN(const model::VggtOutput out, forward(at::stack(images).to(device)));
   std::vector<std::map<std::string, at::Tensor>> losses;
   for (size_t v = 0; v < windows.size(); ++v) {
     ASSIGN_OR_RETURN(auto l, LossesOfSlice(out, static_cast<int64_t>(v), *windows[v], device,

@@ -210,6 +210,8 @@ Result<std::unique_ptr<StudentTrainer>> StudentTrainer::Create(const AdaptationR
   for (const auto& [group, p] : t->grouped_) {
     if (group == model::ParameterGroup::kLora) t->lora_.push_back(p);
   }
+  StudentTrainer* self = t.get();
+  t->forward_ = [self](const at::Tensor& images) { return self->StudentForward(images); };
   if (run.traits.target) {
     ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> reference, LoadReference(run));
     t->reference_ = std::make_unique<ReferenceCache>(
@@ -267,7 +269,7 @@ Result<GateStats> StudentTrainer::TargetTermsAndStep(const StudentInputs& in, Ga
   s.weights_update_used = map.weights_update;
   const data::WindowTensors& tw = *in.target;
   ASSIGN_OR_RETURN(const at::Tensor ref_depth, reference_->Depth(in.target_index, tw));
-  ASSIGN_OR_RETURN(Prediction sp, Predict(*student_, tw, run_.device, run_.forward));
+  ASSIGN_OR_RETURN(Prediction sp, Predict(forward_, tw, run_.device));
   ASSIGN_OR_RETURN(const TargetWeights weights,
                    WeightsOfMap(map, sp.depth.detach(), run_.traits, run_.reliability));
   s.s_k = weights.w.mean().item<double>();
@@ -298,7 +300,7 @@ Result<GateStats> StudentTrainer::TargetTermsAndStep(const StudentInputs& in, Ga
   s.delta_scale = std::numeric_limits<double>::quiet_NaN();
   if (s.update > run_.gate.hold_updates) {
     c10::NoGradGuard no_grad;
-    ASSIGN_OR_RETURN(Prediction post, Predict(*student_, tw, run_.device, run_.forward));
+    ASSIGN_OR_RETURN(Prediction post, Predict(forward_, tw, run_.device));
     ASSIGN_OR_RETURN(s.delta_scale, training::ScaleDrift(post.depth, ref_depth, {}));
   }
   s.l_cv = Item(cv.loss);
@@ -336,6 +338,18 @@ Status StudentTrainer::SumSourceOverRanks(GateStats& s) {
   return OkStatus();
 }
 
+Result<model::VggtOutput> StudentTrainer::StudentForward(const at::Tensor& images) {
+  if (!run_.cuda_graphs) return student_->Forward(images, run_.forward);
+  const std::vector<int64_t> shape = images.sizes().vec();
+  auto it = graphs_.find(shape);
+  if (it == graphs_.end()) {
+    ASSIGN_OR_RETURN(std::unique_ptr<model::VggtTrainingGraph> graph,
+                     model::VggtTrainingGraph::Capture(student_, shape, run_.forward));
+    it = graphs_.emplace(shape, std::move(graph)).first;
+  }
+  return it->second->Forward(images);
+}
+
 std::vector<at::Tensor> StudentTrainer::GradCopies() const {
   std::vector<at::Tensor> out(grouped_.size());
   std::vector<size_t> at_index;
@@ -364,8 +378,8 @@ Status StudentTrainer::AccumulateSourceTerms(const std::vector<const data::Windo
   }
   for (const auto& pass : passes) {
     ASSIGN_OR_RETURN(auto losses,
-                     SourceLossesBatched(*student_, pass, run_.device,
-                                         run_.config.source().normalize_scale(), run_.forward));
+                     SourceLossesBatched(forward_, pass, run_.device,
+                                         run_.config.source().normalize_scale()));
     at::Tensor objective;
     for (const auto& l : losses) {
       const at::Tensor o = l.at("objective") / static_cast<double>(ms);

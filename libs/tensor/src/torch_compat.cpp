@@ -384,25 +384,48 @@ CudaGraph::CudaGraph() : impl_(std::make_unique<Impl>()) {}
 CudaGraph::~CudaGraph() = default;
 bool CudaGraph::captured() const { return impl_->captured; }
 
-Status CudaGraph::Capture(const std::function<Status()>& body, int warmup) {
+#ifdef COLON3R_WITH_CUDA
+namespace {
+
+// The one capture stream of `device` (see CudaGraph).
+c10::cuda::CUDAStream CaptureStream(c10::DeviceIndex device) {
+  static std::mutex mutex;
+  static std::map<c10::DeviceIndex, c10::cuda::CUDAStream> streams;
+  std::lock_guard<std::mutex> lock(mutex);
+  auto it = streams.find(device);
+  if (it == streams.end()) {
+    it = streams.emplace(device, c10::cuda::getStreamFromPool(false, device)).first;
+  }
+  return it->second;
+}
+
+}  // namespace
+#endif
+
+Status CudaGraph::Capture(const std::function<Status()>& body, int warmup,
+                          const CudaGraph* share_pool_with) {
 #ifdef COLON3R_WITH_CUDA
   if (!at::hasCUDA()) return UnavailableError("CUDA graph: no CUDA device");
   if (impl_->captured) return FailedPreconditionError("CUDA graph: already captured");
+  if (share_pool_with != nullptr && !share_pool_with->captured()) {
+    return FailedPreconditionError("CUDA graph: the graph whose pool to share is not captured");
+  }
+  if (warmup > 0) RETURN_IF_ERROR(RunOnSideStream(body, warmup));
   bool capturing = false;
   try {
     c10::cuda::device_synchronize();
-    c10::cuda::CUDAStream stream = c10::cuda::getStreamFromPool();
+    auto pool = share_pool_with != nullptr ? share_pool_with->impl_->graph.pool()
+                                           : decltype(impl_->graph.pool()){0, 0};
+    c10::cuda::CUDAStream stream = CaptureStream(c10::cuda::current_device());
     {
       c10::cuda::CUDAStreamGuard guard(stream);
-      for (int i = 0; i < warmup; ++i) RETURN_IF_ERROR(body());
-      stream.synchronize();
 #if COLON3R_TORCH_AT_LEAST(2, 0)
       // Thread-local capture mode: other threads of the process (DDS, logging) may call CUDA.
-      impl_->graph.capture_begin({0, 0}, cudaStreamCaptureModeThreadLocal);
+      impl_->graph.capture_begin(pool, cudaStreamCaptureModeThreadLocal);
 #else
       // LibTorch 1.13 captures in the global mode only: a CUDA call of another thread during
       // the capture fails it (reported below as an error of the capture).
-      impl_->graph.capture_begin();
+      impl_->graph.capture_begin(pool);
 #endif
       capturing = true;
       const Status status = body();
@@ -425,7 +448,28 @@ Status CudaGraph::Capture(const std::function<Status()>& body, int warmup) {
 #else
   (void)body;
   (void)warmup;
+  (void)share_pool_with;
   return UnavailableError("CUDA graph: this build has no CUDA");
+#endif
+}
+
+Status RunOnSideStream(const std::function<Status()>& fn, int times) {
+#ifdef COLON3R_WITH_CUDA
+  if (!at::hasCUDA()) return UnavailableError("RunOnSideStream: no CUDA device");
+  try {
+    c10::cuda::device_synchronize();
+    c10::cuda::CUDAStream stream = c10::cuda::getStreamFromPool();
+    c10::cuda::CUDAStreamGuard guard(stream);
+    for (int i = 0; i < times; ++i) RETURN_IF_ERROR(fn());
+    stream.synchronize();
+    return OkStatus();
+  } catch (const c10::Error& e) {
+    return InternalError(std::string("RunOnSideStream: ") + e.what_without_backtrace());
+  }
+#else
+  (void)fn;
+  (void)times;
+  return UnavailableError("RunOnSideStream: this build has no CUDA");
 #endif
 }
 

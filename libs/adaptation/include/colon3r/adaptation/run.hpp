@@ -11,6 +11,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -73,6 +74,7 @@ struct AdaptationRun {
   at::Device device = at::kCPU;
   model::VggtForwardOptions forward;  // run.precision on `device` (every model forward)
   bool batch_source = false;          // run.batch_source_microbatches
+  bool cuda_graphs = false;           // run.cuda_graph_training (and not switched off)
   std::filesystem::path run_dir, checkpoints, logs;
   std::string state_path, log_path, weights_path, fingerprint;
 
@@ -105,6 +107,11 @@ struct Prediction {
 };
 Result<Prediction> Predict(model::Vggt& model, const data::WindowTensors& window,
                            const at::Device& device, const model::VggtForwardOptions& forward = {});
+// A model's forward of images [B,S,3,H,W] on its device: Vggt::Forward with fixed options, or a
+// replay of its CUDA graphs (StudentTrainer with run.cuda_graph_training).
+using ModelForward = std::function<Result<model::VggtOutput>(const at::Tensor& images)>;
+Result<Prediction> Predict(const ModelForward& forward, const data::WindowTensors& window,
+                           const at::Device& device);
 
 // L_src of one labeled window: the VGGT objective (metric GT unless normalize_scale).
 Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& model,
@@ -119,6 +126,9 @@ Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& model,
 Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
     model::Vggt& model, const std::vector<const data::WindowTensors*>& windows,
     const at::Device& device, bool normalize, const model::VggtForwardOptions& forward = {});
+Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
+    const ModelForward& forward, const std::vector<const data::WindowTensors*>& windows,
+    const at::Device& device, bool normalize);
 // Whether SourceLossesBatched takes these windows: the same images, depth and camera shapes.
 bool SameWindowShapes(const std::vector<const data::WindowTensors*>& windows);
 

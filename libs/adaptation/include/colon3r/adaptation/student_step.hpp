@@ -25,6 +25,7 @@
 #include "colon3r/data/window_tensors.hpp"
 #include "colon3r/model/parameter_groups.hpp"
 #include "colon3r/model/vggt.hpp"
+#include "colon3r/model/vggt_training_graph.hpp"
 #include "colon3r/training/adamw.hpp"
 
 namespace colon3r::adaptation {
@@ -102,6 +103,10 @@ class StudentTrainer {
   Status CheckTargetInputs(const StudentInputs& in) const;
   // The target terms of `in` (checked), the step and the gate's Delta_scale; completes `s`.
   Result<GateStats> TargetTermsAndStep(const StudentInputs& in, GateStats& s);
+  // The student's forward of images [B,S,3,H,W]: Vggt::Forward, or with run.cuda_graph_training
+  // a replay of the CUDA graphs of that shape (captured at its first use; model::
+  // VggtTrainingGraph).
+  Result<model::VggtOutput> StudentForward(const at::Tensor& images);
   // Float32 copies of the trainable tensors' gradients, in grouped_ order (undefined where none).
   std::vector<at::Tensor> GradCopies() const;
   // adam_->Step, recording the LoRA parameters' change and LoRA's weight change in s.gradients.
@@ -126,6 +131,8 @@ class StudentTrainer {
   GradientNorms target_norms_;
   std::unique_ptr<training::AdamW> adam_;
   std::unique_ptr<ReferenceCache> reference_;
+  ModelForward forward_;  // StudentForward, for Predict / SourceLossesBatched
+  std::map<std::vector<int64_t>, std::unique_ptr<model::VggtTrainingGraph>> graphs_;
 };
 
 }  // namespace colon3r::adaptation

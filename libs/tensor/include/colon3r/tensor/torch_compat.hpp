@@ -107,6 +107,11 @@ void RunConcurrently(const at::Device& device, const std::vector<std::function<v
 // reading and writing the very device memory the captured run used (inputs copied into the
 // tensors the body read; outputs are the tensors it produced). The body must not synchronise
 // with the host nor copy from host memory. Without CUDA: Unavailable.
+// Every capture of the process runs on one capture stream per device: a backward captured on
+// another stream than its forward's would run its autograd nodes, which follow the streams of
+// the forward, outside the capture. With `share_pool_with` (a graph captured before), the capture
+// allocates from that graph's memory pool, so that graphs replayed in turn (a forward, then its
+// backward, which reads what the forward saved) keep one working set.
 class CudaGraph {
  public:
   CudaGraph();
@@ -114,7 +119,8 @@ class CudaGraph {
   CudaGraph(const CudaGraph&) = delete;
   CudaGraph& operator=(const CudaGraph&) = delete;
 
-  Status Capture(const std::function<Status()>& body, int warmup = 2);
+  Status Capture(const std::function<Status()>& body, int warmup = 2,
+                 const CudaGraph* share_pool_with = nullptr);
   Status Replay();
   bool captured() const;
 
@@ -122,5 +128,11 @@ class CudaGraph {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
+
+// Runs `fn` `times` times on a side stream of the current CUDA device and waits for the device:
+// the warm-up before a capture (cuBLAS / cuDNN handles and workspaces, the autograd engine's
+// device thread, kernel selection), none of which may be created while capturing. Without CUDA:
+// Unavailable.
+Status RunOnSideStream(const std::function<Status()>& fn, int times = 1);
 
 }  // namespace colon3r

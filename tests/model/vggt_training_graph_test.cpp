@@ -1,0 +1,162 @@
+// The training forward + backward as CUDA graphs (vggt_training_graph.hpp). The CUDA tests skip
+// without a device (CI); the device tool runs them. A replay runs the kernels of the eager
+// forward and backward on the same memory, so outputs equal eager within 1e-5 of their scale and
+// gradients within 1e-4 of their largest entry (float32; the backward's atomics may sum in
+// another order), on new inputs and after the trainable weights changed in place.
+#include <ATen/ATen.h>
+#include <ATen/CPUGeneratorImpl.h>
+#include <gtest/gtest.h>
+#include <torch/csrc/autograd/autograd.h>
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "colon3r/model/lora.hpp"
+#include "colon3r/model/parameter_groups.hpp"
+#include "colon3r/model/vggt.hpp"
+#include "colon3r/model/vggt_config.hpp"
+#include "colon3r/model/vggt_training_graph.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
+#include "test_util.hpp"
+
+namespace colon3r::model {
+namespace {
+
+using test_util::MaxRelativeError;
+
+// A `tiny` model with LoRA on its last two global blocks, frozen for adaptation, on `device`;
+// lora_B nonzero so that every trainable tensor has a gradient.
+std::shared_ptr<Vggt> AdaptedModel(at::Device device) {
+  auto made = CreateVggt(*VggtConfig::FromPreset("tiny"), 3);
+  EXPECT_TRUE(made.ok()) << made.status().message();
+  std::shared_ptr<Vggt> m = *made;
+  LoraOptions lora;
+  lora.rank = 4;
+  lora.alpha = 4;
+  lora.last_global_blocks = 2;
+  EXPECT_TRUE(ApplyLora(*m, lora, 11).ok());
+  EXPECT_TRUE(FreezeForAdaptation(*m).ok());
+  m->train();
+  m->to(device);
+  at::Generator g = at::detail::createCPUGenerator(5);
+  c10::NoGradGuard no_grad;
+  for (auto& item : m->named_parameters(true)) {
+    if (item.key().find(kLoraBSuffix) != std::string::npos) {
+      item.value().copy_(0.02 * at::randn(item.value().sizes(), g, at::kFloat));
+    }
+  }
+  return m;
+}
+
+// A scalar of every differentiable output, with fixed random weights (the same for eager and
+// replayed outputs).
+at::Tensor ProbeLoss(const VggtOutput& out) {
+  at::Tensor loss = at::zeros({}, out.depth.options());
+  int64_t seed = 1;
+  const auto term = [&](const at::Tensor& t) {
+    at::Generator g = at::detail::createCPUGenerator(seed++);
+    loss = loss + (t * at::randn(t.sizes(), g, at::kFloat).to(t.device())).sum();
+  };
+  term(out.depth);
+  term(out.depth_conf);
+  term(out.world_points);
+  term(out.world_points_conf);
+  for (const at::Tensor& p : out.pose_enc_list) term(p);
+  return loss;
+}
+
+at::Tensor Images(const std::vector<int64_t>& shape, uint64_t seed) {
+  at::Generator g = at::detail::createCPUGenerator(seed);
+  return at::rand(shape, g, at::kFloat).to(at::kCUDA);
+}
+
+TEST(VggtTrainingGraph, RefusesACpuModel) {
+  std::shared_ptr<Vggt> m = AdaptedModel(at::Device(at::kCPU));
+  const auto graph = VggtTrainingGraph::Capture(m, {1, 2, 3, 28, 28}, {});
+  ASSERT_FALSE(graph.ok());
+  EXPECT_EQ(graph.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(graph.status().message().find("CUDA device"), std::string::npos);
+}
+
+class CudaTrainingGraph : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+    model_ = AdaptedModel(at::Device(at::kCUDA));
+  }
+  std::shared_ptr<Vggt> model_;
+};
+
+TEST_F(CudaTrainingGraph, RefusesActivationCheckpointing) {
+  VggtForwardOptions options;
+  options.activation_checkpointing = true;
+  const auto graph = VggtTrainingGraph::Capture(model_, {1, 2, 3, 28, 28}, options);
+  ASSERT_FALSE(graph.ok());
+  EXPECT_EQ(graph.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(graph.status().message().find("activation checkpointing"), std::string::npos);
+}
+
+TEST_F(CudaTrainingGraph, ReplayEqualsEagerOnNewInputsAndChangedWeights) {
+  const std::vector<int64_t> shape = {2, 3, 3, 28, 42};
+  auto graph = VggtTrainingGraph::Capture(model_, shape, {});
+  ASSERT_TRUE(graph.ok()) << graph.status().message();
+  const std::vector<at::Tensor>& trainable = (*graph)->trainable();
+  ASSERT_FALSE(trainable.empty());
+  for (uint64_t round = 0; round < 3; ++round) {
+    SCOPED_TRACE("round " + std::to_string(round));
+    const at::Tensor images = Images(shape, 100 + round);
+    auto eager = model_->Forward(images, {});
+    ASSERT_TRUE(eager.ok()) << eager.status().message();
+    const auto eager_grads = torch::autograd::grad({ProbeLoss(*eager)}, trainable, {}, false,
+                                                   false, /*allow_unused=*/true);
+    auto replayed = (*graph)->Forward(images);
+    ASSERT_TRUE(replayed.ok()) << replayed.status().message();
+    EXPECT_LE(MaxRelativeError(replayed->depth, eager->depth), 1e-5);
+    EXPECT_LE(MaxRelativeError(replayed->world_points, eager->world_points), 1e-5);
+    EXPECT_LE(MaxRelativeError(replayed->pose_enc, eager->pose_enc), 1e-5);
+    ASSERT_TRUE(replayed->depth.requires_grad());
+    const auto graph_grads = torch::autograd::grad({ProbeLoss(*replayed)}, trainable, {}, false,
+                                                   false, /*allow_unused=*/true);
+    ASSERT_EQ(graph_grads.size(), eager_grads.size());
+    int64_t compared = 0;
+    for (size_t i = 0; i < eager_grads.size(); ++i) {
+      ASSERT_EQ(graph_grads[i].defined(), eager_grads[i].defined()) << "trainable " << i;
+      if (!eager_grads[i].defined()) continue;
+      EXPECT_LE(MaxRelativeError(graph_grads[i], eager_grads[i]), 1e-4) << "trainable " << i;
+      ++compared;
+    }
+    EXPECT_EQ(compared, static_cast<int64_t>(trainable.size()));
+    // An optimiser-like step in place: the next replay must read the new weights.
+    c10::NoGradGuard no_grad;
+    for (size_t i = 0; i < trainable.size(); ++i) trainable[i].sub_(0.05 * eager_grads[i].sign());
+  }
+}
+
+TEST_F(CudaTrainingGraph, BackwardOfAnOverwrittenReplayThrowsAndNoGradReplaysAreDetached) {
+  const std::vector<int64_t> shape = {1, 2, 3, 28, 28};
+  auto graph = VggtTrainingGraph::Capture(model_, shape, {});
+  ASSERT_TRUE(graph.ok()) << graph.status().message();
+  auto first = (*graph)->Forward(Images(shape, 1));
+  ASSERT_TRUE(first.ok());
+  const at::Tensor first_loss = ProbeLoss(*first);
+  auto second = (*graph)->Forward(Images(shape, 2));
+  ASSERT_TRUE(second.ok());
+  try {
+    first_loss.backward();
+    ADD_FAILURE() << "the backward of an overwritten replay ran";
+  } catch (const c10::Error& e) {
+    EXPECT_NE(std::string(e.what_without_backtrace()).find("overwrote"), std::string::npos)
+        << e.what_without_backtrace();
+  }
+  c10::NoGradGuard no_grad;
+  auto evaluation = (*graph)->Forward(Images(shape, 3));
+  ASSERT_TRUE(evaluation.ok());
+  EXPECT_FALSE(evaluation->depth.requires_grad());
+  auto wrong = (*graph)->Forward(Images({1, 3, 3, 28, 28}, 4));
+  ASSERT_FALSE(wrong.ok());
+  EXPECT_NE(wrong.status().message().find("captured for"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace colon3r::model
