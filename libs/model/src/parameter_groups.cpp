@@ -5,6 +5,8 @@
 #include <torch/csrc/autograd/autograd.h>
 
 #include <algorithm>
+#include <utility>
+#include <vector>
 
 #include "colon3r/core/check.hpp"
 #include "colon3r/model/lora.hpp"
@@ -133,13 +135,26 @@ Status AccumulateGradients(const at::Tensor& loss, const std::vector<at::Tensor>
         torch::autograd::grad({loss.reshape({})}, parameters, /*grad_outputs=*/{}, retain_graph,
                               /*create_graph=*/false, /*allow_unused=*/true);
     c10::NoGradGuard no_grad;
+    // Two multi-tensor operators for the whole set (the added gradients, the fresh copies)
+    // instead of one per parameter: ~360 fewer host dispatches per update of the `small` preset.
+    std::vector<at::Tensor> existing, added, fresh;
+    std::vector<size_t> fresh_index;
     for (size_t i = 0; i < parameters.size(); ++i) {
       if (!grads[i].defined()) continue;
-      at::Tensor& grad = parameters[i].mutable_grad();
+      const at::Tensor& grad = parameters[i].grad();
       if (grad.defined()) {
-        grad.add_(grads[i]);
+        existing.push_back(grad);
+        added.push_back(grads[i]);
       } else {
-        grad = grads[i].clone();
+        fresh.push_back(grads[i]);
+        fresh_index.push_back(i);
+      }
+    }
+    if (!existing.empty()) at::_foreach_add_(existing, added);
+    if (!fresh.empty()) {
+      std::vector<at::Tensor> copies = at::_foreach_mul(fresh, 1.0);  // x * 1: exact copies
+      for (size_t j = 0; j < fresh_index.size(); ++j) {
+        parameters[fresh_index[j]].mutable_grad() = std::move(copies[j]);
       }
     }
   } catch (const c10::Error& e) {
