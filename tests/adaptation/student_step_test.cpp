@@ -475,7 +475,8 @@ TEST_F(StudentStepTest, CudaGraphTrainingStepsLikeEager) {
     const GateStats& e = eager.stats[k];
     const GateStats& g = graphs.stats[k];
     EXPECT_TRUE(g.target) << "update " << k + 1;
-    EXPECT_TRUE(near(g.l_src, e.l_src)) << "update " << k + 1 << ": " << g.l_src << " vs " << e.l_src;
+    EXPECT_TRUE(near(g.l_src, e.l_src))
+        << "update " << k + 1 << ": " << g.l_src << " vs " << e.l_src;
     EXPECT_TRUE(near(g.l_cv, e.l_cv)) << "update " << k + 1 << ": " << g.l_cv << " vs " << e.l_cv;
     EXPECT_TRUE(near(g.l_anc, e.l_anc)) << "update " << k + 1;
     EXPECT_TRUE(near(g.s_k, e.s_k)) << "update " << k + 1;

@@ -108,8 +108,8 @@ TEST_F(CudaTrainingGraph, ReplayEqualsEagerOnNewInputsAndChangedWeights) {
     const at::Tensor images = Images(shape, 100 + round);
     auto eager = model_->Forward(images, {});
     ASSERT_TRUE(eager.ok()) << eager.status().message();
-    const auto eager_grads = torch::autograd::grad({ProbeLoss(*eager)}, trainable, {}, false,
-                                                   false, /*allow_unused=*/true);
+    const auto eager_grads = torch::autograd::grad({ProbeLoss(*eager)}, trainable, {}, false, false,
+                                                   /*allow_unused=*/true);
     auto replayed = (*graph)->Forward(images);
     ASSERT_TRUE(replayed.ok()) << replayed.status().message();
     EXPECT_LE(MaxRelativeError(replayed->depth, eager->depth), 1e-5);

@@ -228,8 +228,11 @@ Status Report(const Flags& flags, const config::Colon3rConfig& config, const Ben
               run.device.is_cuda() ? CudaDeviceName().c_str() : "CPU", run.image_size,
               static_cast<long long>(run.source_microbatches), run.traits.target ? "1" : "no",
               updates, warmup, seconds);
-  std::printf("run.precision %s, activation checkpointing %s\n\n", config.run().precision().c_str(),
-              config.run().activation_checkpointing() ? "on" : "off");
+  std::printf("run.precision %s, activation checkpointing %s, batched source %s, "
+              "CUDA graphs %s\n\n",
+              config.run().precision().c_str(),
+              config.run().activation_checkpointing() ? "on" : "off",
+              run.batch_source ? "on" : "off", run.cuda_graphs ? "on" : "off");
   std::printf("| phase | median ms | p90 ms |\n|---|---|---|\n");
   nlohmann::json j{{"mode", run.name},
                    {"device", run.device.is_cuda() ? CudaDeviceName() : "cpu"},
@@ -239,7 +242,9 @@ Status Report(const Flags& flags, const config::Colon3rConfig& config, const Ben
                    {"warmup", warmup},
                    {"torch", TorchVersionString()},
                    {"precision", config.run().precision()},
-                   {"activation_checkpointing", config.run().activation_checkpointing()}};
+                   {"activation_checkpointing", config.run().activation_checkpointing()},
+                   {"batch_source_microbatches", run.batch_source},
+                   {"cuda_graph_training", run.cuda_graphs}};
   const std::vector<std::pair<std::string, const std::vector<double>*>> rows = {
       {"teacher prediction", &phases.predict}, {"teacher reliability", &phases.score},
       {"student step", &phases.step}, {"gate + EMA", &phases.gate}, {"update", &phases.total}};

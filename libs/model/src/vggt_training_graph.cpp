@@ -23,9 +23,9 @@ std::string ShapeString(at::IntArrayRef shape) {
 
 // Every tensor field of `o`, in one fixed order (pose_enc_list element by element).
 std::vector<at::Tensor*> FieldsOf(VggtOutput& o) {
-  std::vector<at::Tensor*> f = {&o.pose_enc, &o.depth, &o.depth_conf, &o.world_points,
-                                &o.world_points_conf, &o.extrinsics, &o.intrinsics,
-                                &o.aggregated_tokens_last};
+  std::vector<at::Tensor*> f = {
+      &o.pose_enc,          &o.depth,      &o.depth_conf, &o.world_points,
+      &o.world_points_conf, &o.extrinsics, &o.intrinsics, &o.aggregated_tokens_last};
   for (at::Tensor& t : o.pose_enc_list) f.push_back(&t);
   return f;
 }
@@ -162,7 +162,8 @@ Status VggtTrainingGraph::CaptureGraphs() {
       field_output_.push_back(-1);
       continue;
     }
-    auto [it, fresh] = seen.emplace(t->unsafeGetTensorImpl(), static_cast<int64_t>(outputs_.size()));
+    auto [it, fresh] =
+        seen.emplace(t->unsafeGetTensorImpl(), static_cast<int64_t>(outputs_.size()));
     if (fresh) {
       outputs_.push_back(*t);
       differentiable_.push_back(t->requires_grad());
@@ -180,8 +181,7 @@ Status VggtTrainingGraph::CaptureGraphs() {
     return StatusOfError("gradient buffer allocation failed", e);
   }
   if (differentiable_outputs.empty()) {
-    return FailedPreconditionError(
-        "VggtTrainingGraph: no output depends on a trainable parameter");
+    return FailedPreconditionError("VggtTrainingGraph: no output depends on a trainable parameter");
   }
   RETURN_IF_ERROR(backward_graph_.Capture(
       [&]() -> Status {

@@ -70,8 +70,8 @@ class VggtTrainingGraph {
   std::vector<at::Tensor> outputs_;    // the forward graph's outputs, distinct tensors
   std::vector<bool> differentiable_;   // outputs_[i] depended on a trainable parameter
   std::vector<at::Tensor> grad_outputs_;  // the backward graph's inputs (differentiable outputs)
-  std::vector<at::Tensor> grads_;      // its outputs: d / d trainable_[j] (undefined: unused)
-  int64_t generation_ = 0;             // Forward calls so far
+  std::vector<at::Tensor> grads_;         // its outputs: d / d trainable_[j] (undefined: unused)
+  int64_t generation_ = 0;                // Forward calls so far
   CudaGraph forward_graph_, backward_graph_;
 };
 
