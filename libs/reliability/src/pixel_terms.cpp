@@ -3,6 +3,7 @@
 #include <limits>
 
 #include "colon3r/geometry/se3.hpp"
+#include "colon3r/tensor/medians.hpp"
 
 namespace colon3r::reliability::internal {
 namespace {
@@ -29,7 +30,7 @@ at::Tensor UnitWhere(const at::Tensor& mask, const at::Tensor& term) {
 
 at::Tensor FrameMedian(const at::Tensor& maps, const at::Tensor& valid) {
   const at::Tensor values = at::where(valid & at::isfinite(maps), maps, at::full_like(maps, kNaN));
-  return std::get<0>(at::nanmedian(values.reshape({maps.size(0), -1}), /*dim=*/1));
+  return RowNanMedians(values.reshape({maps.size(0), -1}));  // at::nanmedian's values, one sort
 }
 
 at::Tensor SurfaceNormals(const at::Tensor& points) {

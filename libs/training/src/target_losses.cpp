@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "colon3r/core/check.hpp"
+#include "colon3r/tensor/medians.hpp"
 #include "tensor_shape.hpp"
 
 namespace colon3r::training {
@@ -164,16 +165,13 @@ at::Tensor FrameMedians(const at::Tensor& depth, const at::Tensor& valid) {
     mask = FiniteAndPositive(depth);
     if (valid.defined()) mask = mask & valid.to(depth.device());
   }
-  std::vector<at::Tensor> medians;
-  medians.reserve(static_cast<size_t>(depth.size(0)));
-  for (int64_t i = 0; i < depth.size(0); ++i) {
-    const at::Tensor values = depth[i].masked_select(mask[i]);
-    medians.push_back(values.numel() > 0 ? at::median(values)
-                                         : at::full({}, std::numeric_limits<double>::quiet_NaN(),
-                                                    depth.options().requires_grad(false)));
-  }
-  if (medians.empty()) return at::empty({0}, depth.options());
-  return at::stack(medians);
+  if (depth.size(0) == 0) return at::empty({0}, depth.options());
+  // One sort of all frames (RowNanMedians: at::median's value of each frame's selection, with no
+  // device read; was a masked_select per frame, one read each, 32 per update of the student).
+  const at::Tensor values =
+      at::where(mask, depth, at::full({}, std::numeric_limits<double>::quiet_NaN(),
+                                      depth.options().requires_grad(false)));
+  return RowNanMedians(values.reshape({depth.size(0), -1}));
 }
 
 Result<at::Tensor> ComputeAnchorLoss(const at::Tensor& student_depth,

@@ -57,7 +57,8 @@ Result<CrossViewLoss> ComputeCrossViewLoss(const at::Tensor& student_depth,
 
 // Per-frame median of depth [S,H,W] over the pixels where `valid` [S,H,W] (bool; undefined =
 // every pixel) holds AND depth is finite and > 0 -> [S] in depth's dtype, NaN for a frame
-// without such a pixel. Differentiable in depth (at::median of the frame's selected values).
+// without such a pixel: at::median's value of the frame's selected values. Differentiable in
+// depth (the gradient reaches the chosen pixel). One sort of all frames, no device read.
 // COLON3R_CHECK on shapes (a programmer error here; the loss functions check them first).
 at::Tensor FrameMedians(const at::Tensor& depth, const at::Tensor& valid);
 
