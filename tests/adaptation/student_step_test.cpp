@@ -431,13 +431,18 @@ TEST_F(StudentStepTest, CudaGraphTrainingIsRefusedOffCudaAndWithCheckpointingNam
 TEST_F(StudentStepTest, CudaGraphTrainingStepsLikeEager) {
   // run.cuda_graph_training: the student's forward and backward replayed as CUDA graphs (the
   // batched source pass, the target pass, the no-grad forward of Delta_scale) give the updates of
-  // the eager student: the statistics within 1e-4 relative, every parameter within 1e-4 of its
-  // scale after three updates of the full colon3r mode.
+  // the eager student: the first update's statistics within 1e-4 relative and every gradient
+  // within 1e-4 of its tensor's largest entry; the statistics of updates 2 and 3 within 1e-3
+  // (AdamW's normalised steps turn rounding-level differences of near-zero gradient entries into
+  // steps of the learning rate, as the first GPU run showed: the parameters after three updates
+  // are not comparable entry by entry). cuDNN's TF32 is off for both (ExactConvolutionsScope:
+  // with it on the capture may run another TF32 algorithm, 2^-11 relative).
   if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const ExactConvolutionsScope exact;
   const data::WindowTensors second = OtherWindow(21, kFrames);
   struct Outcome {
     std::vector<GateStats> stats;
-    std::map<std::string, at::Tensor> parameters;
+    std::map<std::string, at::Tensor> first_grads;  // after update 1
   };
   const auto train = [&](bool graphs) -> Result<Outcome> {
     config::Colon3rConfig c = Config("colon3r");
@@ -464,28 +469,35 @@ TEST_F(StudentStepTest, CudaGraphTrainingStepsLikeEager) {
       in.reliability = &map;
       ASSIGN_OR_RETURN(GateStats s, trainer->Step(in));
       out.stats.push_back(s);
+      if (k > 1) continue;
+      for (const auto& [key, p] : trainer->trainable()) {
+        if (p.grad().defined()) out.first_grads[key] = p.grad().detach().cpu().to(at::kDouble);
+      }
     }
-    out.parameters = Parameters(trainer->student());
     return out;
   };
   ASSERT_OK_AND_ASSIGN(const Outcome eager, train(false));
   ASSERT_OK_AND_ASSIGN(const Outcome graphs, train(true));
-  const auto near = [](double a, double b) { return std::abs(a - b) <= 1e-4 * std::abs(b) + 1e-9; };
   for (size_t k = 0; k < eager.stats.size(); ++k) {
+    const double bound = k == 0 ? 1e-4 : 1e-3;
+    const auto near = [&](double a, double b) {
+      return std::abs(a - b) <= bound * std::abs(b) + 1e-9;
+    };
     const GateStats& e = eager.stats[k];
     const GateStats& g = graphs.stats[k];
-    EXPECT_TRUE(g.target) << "update " << k + 1;
-    EXPECT_TRUE(near(g.l_src, e.l_src))
-        << "update " << k + 1 << ": " << g.l_src << " vs " << e.l_src;
-    EXPECT_TRUE(near(g.l_cv, e.l_cv)) << "update " << k + 1 << ": " << g.l_cv << " vs " << e.l_cv;
-    EXPECT_TRUE(near(g.l_anc, e.l_anc)) << "update " << k + 1;
-    EXPECT_TRUE(near(g.s_k, e.s_k)) << "update " << k + 1;
-    EXPECT_TRUE(near(g.delta_scale, e.delta_scale)) << "update " << k + 1;
-    EXPECT_TRUE(near(g.gradients.target.depth, e.gradients.target.depth)) << "update " << k + 1;
+    SCOPED_TRACE("update " + std::to_string(k + 1));
+    EXPECT_TRUE(g.target);
+    EXPECT_TRUE(near(g.l_src, e.l_src)) << g.l_src << " vs " << e.l_src;
+    EXPECT_TRUE(near(g.l_cv, e.l_cv)) << g.l_cv << " vs " << e.l_cv;
+    EXPECT_TRUE(near(g.l_anc, e.l_anc)) << g.l_anc << " vs " << e.l_anc;
+    EXPECT_TRUE(near(g.s_k, e.s_k)) << g.s_k << " vs " << e.s_k;
+    EXPECT_TRUE(near(g.delta_scale, e.delta_scale)) << g.delta_scale << " vs " << e.delta_scale;
+    EXPECT_TRUE(near(g.gradients.target.depth, e.gradients.target.depth));
+    EXPECT_TRUE(near(g.gradients.source.lora, e.gradients.source.lora));
   }
-  for (const auto& [key, p] : eager.parameters) {
-    const at::Tensor q = graphs.parameters.at(key).cpu().to(at::kDouble);
-    const at::Tensor r = p.cpu().to(at::kDouble);
+  ASSERT_EQ(graphs.first_grads.size(), eager.first_grads.size());
+  for (const auto& [key, r] : eager.first_grads) {
+    const at::Tensor& q = graphs.first_grads.at(key);
     const double scale = r.abs().max().item<double>();
     EXPECT_LE((q - r).abs().max().item<double>(), 1e-4 * scale + 1e-12) << key;
   }

@@ -382,7 +382,7 @@ TEST(CudaAttention, AutoBackendFollowsEachCallsDtype) {
 // The three heads on three streams compute what they compute one after the other (the same
 // kernels on the same inputs), eager and inside a captured graph, and many forwards in a row stay
 // within the memory of a few (the side streams are the same on every call); the switch starts as
-// COLON3R_CONCURRENT_HEADS says (off when unset).
+// COLON3R_CONCURRENT_HEADS says (on when unset).
 TEST(CudaHeads, ConcurrentHeadsEqualTheSerialOrder) {
   if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
   const at::Device cuda(at::kCUDA);
@@ -477,7 +477,7 @@ TEST(ConcurrentHeadsSwitchDeathTest, StartsAsTheEnvironmentSays) {
     setenv("COLON3R_CONCURRENT_HEADS", value, 1);
     std::exit(ConcurrentHeadsEnabled() ? 1 : 2);
   };
-  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(2), "");  // off until measured
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");  // on since measured
   EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
   EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
   EXPECT_DEATH(starts("maybe"), "COLON3R_CONCURRENT_HEADS=\"maybe\": expected on, off, 1 or 0");

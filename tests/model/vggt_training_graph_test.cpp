@@ -2,7 +2,11 @@
 // without a device (CI); the device tool runs them. A replay runs the kernels of the eager
 // forward and backward on the same memory, so outputs equal eager within 1e-5 of their scale and
 // gradients within 1e-4 of their largest entry (float32; the backward's atomics may sum in
-// another order), on new inputs and after the trainable weights changed in place.
+// another order), on new inputs and after the trainable weights changed in place. The
+// comparison runs with cuDNN's TF32 off (ExactConvolutionsScope): with it on, the first GPU run
+// (2026-12-24, H200) saw the DPT heads' gradients, and LoRA's through them, differ by up to
+// 5.8e-4 of their largest entry (TF32's rounding, where cuDNN picked another convolution
+// algorithm for the capture) while the camera head's (cuBLAS, float32) and every output agreed.
 #include <ATen/ATen.h>
 #include <ATen/CPUGeneratorImpl.h>
 #include <gtest/gtest.h>
@@ -98,6 +102,7 @@ TEST_F(CudaTrainingGraph, RefusesActivationCheckpointing) {
 }
 
 TEST_F(CudaTrainingGraph, ReplayEqualsEagerOnNewInputsAndChangedWeights) {
+  const ExactConvolutionsScope exact;  // before the capture: its algorithms are captured
   const std::vector<int64_t> shape = {2, 3, 3, 28, 42};
   auto graph = VggtTrainingGraph::Capture(model_, shape, {});
   ASSERT_TRUE(graph.ok()) << graph.status().message();
@@ -112,6 +117,7 @@ TEST_F(CudaTrainingGraph, ReplayEqualsEagerOnNewInputsAndChangedWeights) {
                                                    /*allow_unused=*/true);
     auto replayed = (*graph)->Forward(images);
     ASSERT_TRUE(replayed.ok()) << replayed.status().message();
+    ASSERT_TRUE(at::isfinite(eager->world_points).all().item<bool>());
     EXPECT_LE(MaxRelativeError(replayed->depth, eager->depth), 1e-5);
     EXPECT_LE(MaxRelativeError(replayed->world_points, eager->world_points), 1e-5);
     EXPECT_LE(MaxRelativeError(replayed->pose_enc, eager->pose_enc), 1e-5);
@@ -127,9 +133,10 @@ TEST_F(CudaTrainingGraph, ReplayEqualsEagerOnNewInputsAndChangedWeights) {
       ++compared;
     }
     EXPECT_EQ(compared, static_cast<int64_t>(trainable.size()));
-    // An optimiser-like step in place: the next replay must read the new weights.
+    // An optimiser-like step in place (small: 0.05 made the tiny model's points overflow), which
+    // the next replay must read.
     c10::NoGradGuard no_grad;
-    for (size_t i = 0; i < trainable.size(); ++i) trainable[i].sub_(0.05 * eager_grads[i].sign());
+    for (size_t i = 0; i < trainable.size(); ++i) trainable[i].sub_(1e-3 * eager_grads[i].sign());
   }
 }
 

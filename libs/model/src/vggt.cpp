@@ -223,9 +223,10 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
 }
 
 namespace {
-// Off until measured: the first GPU call ran its tests (equal to the serial order, eager and
-// graph-replayed) but its benchmark ran out of memory before the stream fix (SideStream).
-ProcessSwitch g_concurrent_heads{"COLON3R_CONCURRENT_HEADS", /*unset=*/false};
+// On by default since measured (PERF.md, 2026-12-24, H200, bf16-heads + graph): 1 frame 20.6 ->
+// 18.8 ms, 8 frames 125.4 -> 123.1 ms, 32 frames even; its GPU tests (equal to the serial order,
+// eager and graph-replayed; memory bounded) passed in the same call.
+ProcessSwitch g_concurrent_heads{"COLON3R_CONCURRENT_HEADS", /*unset=*/true};
 }  // namespace
 
 void SetConcurrentHeads(bool enabled) { g_concurrent_heads.Set(enabled); }

@@ -36,6 +36,18 @@ void ManualSeedCpu(uint64_t seed) {
 
 bool CudaAvailable() { return at::hasCUDA(); }
 
+ExactConvolutionsScope::ExactConvolutionsScope()
+    : previous_tf32_(at::globalContext().allowTF32CuDNN()),
+      previous_deterministic_(at::globalContext().deterministicCuDNN()) {
+  at::globalContext().setAllowTF32CuDNN(false);
+  at::globalContext().setDeterministicCuDNN(true);
+}
+
+ExactConvolutionsScope::~ExactConvolutionsScope() {
+  at::globalContext().setAllowTF32CuDNN(previous_tf32_);
+  at::globalContext().setDeterministicCuDNN(previous_deterministic_);
+}
+
 #if COLON3R_TORCH_AT_LEAST(2, 0)
 namespace {
 // The backend SetAttentionBackend chose last (process-wide, as LibTorch's own SDP flags).

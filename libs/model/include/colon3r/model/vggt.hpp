@@ -122,8 +122,9 @@ class Vggt : public torch::nn::Module {
 // Without autograd on CUDA, Vggt::Forward runs its three heads (camera, depth, points) on three
 // streams at once (colon3r::RunConcurrently): each head alone leaves SMs idle at few frames. The
 // results are those of the serial order (no head reads another's output; GPU-tested on an H100,
-// eager and graph-replayed). Off by default until its gain is measured (PERF.md); on with
-// COLON3R_CONCURRENT_HEADS=on (or 1); process-wide, for the A/B and the GPU tests.
+// eager and graph-replayed). On by default since measured (PERF.md, 2026-12-24: -1.8 ms of 20.6
+// at 1 frame); off with COLON3R_CONCURRENT_HEADS=off (or 0); process-wide, for the A/B and the
+// GPU tests.
 void SetConcurrentHeads(bool enabled);
 bool ConcurrentHeadsEnabled();
 

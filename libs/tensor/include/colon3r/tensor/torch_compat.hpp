@@ -70,6 +70,22 @@ class AutocastRegion {
   at::ScalarType previous_dtype_;
 };
 
+// RAII: cuDNN convolutions in full float32 (TF32 off) with deterministic algorithms, the previous
+// flags restored on destruction (process-wide, so one at a time). For comparing two float32 paths
+// through the same convolutions: with TF32 (LibTorch's default for cuDNN) two algorithms that
+// cuDNN may pick for the same shape differ by TF32's rounding, ~2^-11 relative.
+class ExactConvolutionsScope {
+ public:
+  ExactConvolutionsScope();
+  ~ExactConvolutionsScope();
+  ExactConvolutionsScope(const ExactConvolutionsScope&) = delete;
+  ExactConvolutionsScope& operator=(const ExactConvolutionsScope&) = delete;
+
+ private:
+  bool previous_tf32_;
+  bool previous_deterministic_;
+};
+
 // Whether autocast is on for `device` in this thread (the query's name moved in LibTorch 2.4).
 bool AutocastActive(at::DeviceType device);
 // The dtype autocast casts to for `device` in this thread (meaningful while it is active).
