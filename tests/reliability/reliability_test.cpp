@@ -831,8 +831,9 @@ TEST(Reliability, CudaFusedPixelTermsEqualTheOperatorPathAndTheCpuLoop) {
   gc32.extrinsics = g32.extrinsics.cuda();
   // Float32 on the GPU against float32 on the CPU: the float32 bound of the CPU comparison
   // (FusedPixelTermsEqualTheOperatorPathInFloat32). Measured on an H200 (2026-12-24): eta_dep
-  // 1.0e-5, cycle_error 1.5e-5 relative (nvcc contracts multiply-adds into FMAs; the cycle error
-  // is a difference of nearly equal pixel positions), while float64 above agrees to 1e-10.
+  // 1.0e-5, cycle_error 1.5e-5 relative (CUDA's expf and the CPU's libm differ by an ulp or two,
+  // and the cycle error is a difference of nearly equal pixel positions), while float64 above
+  // agrees to 1e-10.
   ExpectSamePairPixels(TeacherOnPath(true, images.to(at::kFloat), gc32),
                        TeacherOnPath(true, m.window.images.to(at::kFloat), g32), 1e-4, 3);
 }

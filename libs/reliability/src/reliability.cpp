@@ -93,20 +93,25 @@ Result<const geometry::CameraModel*> CheckTeacherInputs(
 std::string TeacherInvalidReason(const at::Tensor& depth_ok, const at::Tensor& conf,
                                  const at::Tensor& extrinsics) {
   std::string reasons;
-  const int64_t bad_depth = (~depth_ok).sum().item<int64_t>();
+  // The three counts in one device read (was one each).
+  const at::Device device = depth_ok.device();
+  const at::Tensor bad_conf_count =
+      conf.defined() ? (~(at::isfinite(conf) & (conf > 0))).sum().to(device)
+                     : at::zeros({}, depth_ok.options().dtype(at::kLong));
+  const at::Tensor counts = at::stack({(~depth_ok).sum(), bad_conf_count,
+                                       (~at::isfinite(extrinsics.to(device))).sum()})
+                                .cpu();
+  const int64_t* count = counts.data_ptr<int64_t>();
+  const int64_t bad_depth = count[0], bad_conf = count[1], bad_pose = count[2];
   if (bad_depth > 0) {
     AppendReason(&reasons, "teacher depth has " + std::to_string(bad_depth) + " of " +
                                std::to_string(depth_ok.numel()) +
                                " values non-finite or non-positive");
   }
-  if (conf.defined()) {
-    const int64_t bad_conf = (~(at::isfinite(conf) & (conf > 0))).sum().item<int64_t>();
-    if (bad_conf > 0) {
-      AppendReason(&reasons, "teacher depth_conf has " + std::to_string(bad_conf) +
-                                 " values non-finite or non-positive");
-    }
+  if (bad_conf > 0) {
+    AppendReason(&reasons, "teacher depth_conf has " + std::to_string(bad_conf) +
+                               " values non-finite or non-positive");
   }
-  const int64_t bad_pose = (~at::isfinite(extrinsics)).sum().item<int64_t>();
   if (bad_pose > 0) {
     AppendReason(&reasons,
                  "teacher extrinsics have " + std::to_string(bad_pose) + " non-finite entries");
