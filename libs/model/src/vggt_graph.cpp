@@ -3,19 +3,11 @@
 #include <c10/core/GradMode.h>
 #include <c10/util/Exception.h>
 
-#include <sstream>
 #include <string>
 
+#include "colon3r/core/safetensors.hpp"  // ShapeString
+
 namespace colon3r::model {
-namespace {
-
-std::string ShapeString(at::IntArrayRef shape) {
-  std::ostringstream os;
-  os << shape;
-  return os.str();
-}
-
-}  // namespace
 
 Result<std::unique_ptr<VggtGraph>> VggtGraph::Capture(std::shared_ptr<Vggt> model,
                                                       std::vector<int64_t> shape,
@@ -53,9 +45,10 @@ Result<std::unique_ptr<VggtGraph>> VggtGraph::Capture(std::shared_ptr<Vggt> mode
 
 Result<VggtOutput> VggtGraph::Run(const at::Tensor& images) {
   if (!images.defined() || images.sizes() != at::IntArrayRef(shape_)) {
-    return InvalidArgumentError("VggtGraph::Run: images of shape " +
-                                (images.defined() ? ShapeString(images.sizes()) : "undefined") +
-                                ", the graph was captured for " + ShapeString(shape_));
+    return InvalidArgumentError(
+        "VggtGraph::Run: images of shape " +
+        (images.defined() ? ShapeString(images.sizes().vec()) : "undefined") +
+        ", the graph was captured for " + ShapeString(shape_));
   }
   if (!at::isFloatingType(images.scalar_type())) {
     return InvalidArgumentError("VggtGraph::Run: images must be floating");

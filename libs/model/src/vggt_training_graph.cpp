@@ -6,20 +6,14 @@
 #include <torch/csrc/autograd/custom_function.h>
 
 #include <map>
-#include <sstream>
 #include <string>
 #include <utility>
 
+#include "colon3r/core/safetensors.hpp"  // ShapeString
 #include "colon3r/core/switches.hpp"
 
 namespace colon3r::model {
 namespace {
-
-std::string ShapeString(at::IntArrayRef shape) {
-  std::ostringstream os;
-  os << shape;
-  return os.str();
-}
 
 // Every tensor field of `o`, in one fixed order (pose_enc_list element by element).
 std::vector<at::Tensor*> FieldsOf(VggtOutput& o) {
@@ -129,32 +123,51 @@ Status VggtTrainingGraph::CaptureGraphs() {
   } catch (const c10::Error& e) {
     return StatusOfError("input allocation failed", e);
   }
-  // Warm-up: the forward and its backward, eagerly, with unit output gradients.
-  RETURN_IF_ERROR(RunOnSideStream(
-      [this]() -> Status {
-        ASSIGN_OR_RETURN(VggtOutput out, model_->Forward(input_, options_));
-        std::vector<at::Tensor> outputs, ones;
-        for (at::Tensor* t : FieldsOf(out)) {
-          if (t->defined() && t->requires_grad()) {
-            outputs.push_back(*t);
-            ones.push_back(at::ones_like(*t));
-          }
-        }
-        try {
-          (void)torch::autograd::grad(outputs, trainable_, ones, /*retain_graph=*/false,
-                                      /*create_graph=*/false, /*allow_unused=*/true);
-        } catch (const c10::Error& e) {
-          return StatusOfError("warm-up backward failed", e);
-        }
-        return OkStatus();
-      },
-      3));
+  RETURN_IF_ERROR(RunOnSideStream([this]() { return EagerForwardAndBackward(); }, 3));
   RETURN_IF_ERROR(forward_graph_.Capture(
       [this]() -> Status {
         ASSIGN_OR_RETURN(layout_, model_->Forward(input_, options_));
         return OkStatus();
       },
       /*warmup=*/0));
+  ASSIGN_OR_RETURN(const std::vector<at::Tensor> differentiable_outputs, IndexOutputs());
+  RETURN_IF_ERROR(backward_graph_.Capture(
+      [&]() -> Status {
+        try {
+          grads_ = torch::autograd::grad(differentiable_outputs, trainable_, grad_outputs_,
+                                         /*retain_graph=*/false, /*create_graph=*/false,
+                                         /*allow_unused=*/true);
+        } catch (const c10::Error& e) {
+          return StatusOfError("backward capture failed", e);
+        }
+        return OkStatus();
+      },
+      /*warmup=*/0, &forward_graph_));
+  // The outputs keep their memory, not the captured autograd graph (freed by the backward).
+  for (at::Tensor& o : outputs_) o = o.detach();
+  for (at::Tensor* t : FieldsOf(layout_)) *t = at::Tensor();
+  return OkStatus();
+}
+
+Status VggtTrainingGraph::EagerForwardAndBackward() {
+  ASSIGN_OR_RETURN(VggtOutput out, model_->Forward(input_, options_));
+  std::vector<at::Tensor> outputs, ones;
+  for (at::Tensor* t : FieldsOf(out)) {
+    if (t->defined() && t->requires_grad()) {
+      outputs.push_back(*t);
+      ones.push_back(at::ones_like(*t));
+    }
+  }
+  try {
+    (void)torch::autograd::grad(outputs, trainable_, ones, /*retain_graph=*/false,
+                                /*create_graph=*/false, /*allow_unused=*/true);
+  } catch (const c10::Error& e) {
+    return StatusOfError("warm-up backward failed", e);
+  }
+  return OkStatus();
+}
+
+Result<std::vector<at::Tensor>> VggtTrainingGraph::IndexOutputs() {
   // The distinct output tensors (a field may alias another, e.g. pose_enc the last iteration).
   std::map<const void*, int64_t> seen;
   for (at::Tensor* t : FieldsOf(layout_)) {
@@ -183,29 +196,15 @@ Status VggtTrainingGraph::CaptureGraphs() {
   if (differentiable_outputs.empty()) {
     return FailedPreconditionError("VggtTrainingGraph: no output depends on a trainable parameter");
   }
-  RETURN_IF_ERROR(backward_graph_.Capture(
-      [&]() -> Status {
-        try {
-          grads_ = torch::autograd::grad(differentiable_outputs, trainable_, grad_outputs_,
-                                         /*retain_graph=*/false, /*create_graph=*/false,
-                                         /*allow_unused=*/true);
-        } catch (const c10::Error& e) {
-          return StatusOfError("backward capture failed", e);
-        }
-        return OkStatus();
-      },
-      /*warmup=*/0, &forward_graph_));
-  // The outputs keep their memory, not the captured autograd graph (freed by the backward).
-  for (at::Tensor& o : outputs_) o = o.detach();
-  for (at::Tensor* t : FieldsOf(layout_)) *t = at::Tensor();
-  return OkStatus();
+  return differentiable_outputs;
 }
 
 Result<VggtOutput> VggtTrainingGraph::Forward(const at::Tensor& images) {
   if (!images.defined() || images.sizes() != at::IntArrayRef(shape_)) {
-    return InvalidArgumentError("VggtTrainingGraph::Forward: images of shape " +
-                                (images.defined() ? ShapeString(images.sizes()) : "undefined") +
-                                ", the graph was captured for " + ShapeString(shape_));
+    return InvalidArgumentError(
+        "VggtTrainingGraph::Forward: images of shape " +
+        (images.defined() ? ShapeString(images.sizes().vec()) : "undefined") +
+        ", the graph was captured for " + ShapeString(shape_));
   }
   if (!at::isFloatingType(images.scalar_type())) {
     return InvalidArgumentError("VggtTrainingGraph::Forward: images must be floating, got " +

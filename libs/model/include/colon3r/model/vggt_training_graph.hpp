@@ -59,6 +59,11 @@ class VggtTrainingGraph {
   friend struct GraphedVggtFunction;
   VggtTrainingGraph() = default;
   Status CaptureGraphs();
+  // The model's forward and backward (unit output gradients), eagerly: the capture's warm-up.
+  Status EagerForwardAndBackward();
+  // outputs_, differentiable_, field_output_ and grad_outputs_ from the captured layout_; the
+  // differentiable outputs (FailedPrecondition when none).
+  Result<std::vector<at::Tensor>> IndexOutputs();
 
   std::shared_ptr<Vggt> model_;
   std::vector<int64_t> shape_;
