@@ -29,6 +29,8 @@ Status RunTeacher(ServiceContext& c) {
                    adaptation::AdaptationRun::FromConfig(c.config, c.run_options));
   ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> teacher, adaptation::LoadTeacher(run));
   const model::NamedTensors tensors = model::NamedTrainableParameters(*teacher);
+  // Eager, or with run.cuda_graph_training one graph per window shape (snapshots copy in place).
+  const adaptation::ModelForward forward = adaptation::FrozenForward(teacher, run);
   const int64_t frames = c.config.window().frames();
   int64_t version = 0, weights_update = 0;
 
@@ -126,9 +128,9 @@ Status RunTeacher(ServiceContext& c) {
       // (after a trainer restart from an older state the teacher may know a later update).
       const int64_t current_for = c.pipelined ? std::min(weights_update, k - 1) : k - 1;
       ASSIGN_OR_RETURN(const adaptation::TeacherPrediction p,
-                       adaptation::PredictTeacher(*teacher, it->second.window, run.device, k,
+                       adaptation::PredictTeacher(forward, it->second.window, run.device, k,
                                                   it->second.window_index, version,
-                                                  current_for, run.forward));
+                                                  current_for));
       transport::PredictionMsg msg = ToPredictionMsg(c.run_id, p);
       RETURN_IF_ERROR(prediction_writer.Write(msg));
       c.log->debug("predicted update={} window={} version={} weights_update={}", k,

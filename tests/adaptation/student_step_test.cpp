@@ -9,9 +9,11 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "colon3r/adaptation/run.hpp"
@@ -500,6 +502,63 @@ TEST_F(StudentStepTest, CudaGraphTrainingStepsLikeEager) {
     const at::Tensor& q = graphs.first_grads.at(key);
     const double scale = r.abs().max().item<double>();
     EXPECT_LE((q - r).abs().max().item<double>(), 1e-4 * scale + 1e-12) << key;
+  }
+}
+
+TEST_F(StudentStepTest, CudaTeacherGraphPredictsLikeEagerAcrossWeightChanges) {
+  // run.cuda_graph_training also replays the teacher's forward (FrozenForward, one inference
+  // graph per shape): its prediction equals the eager teacher's (1e-5 of each tensor's largest
+  // entry, float32 and the official bf16 autocast), follows the weights a sync copies in place,
+  // and a returned prediction is the caller's own (unchanged by the next replay).
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const ExactConvolutionsScope exact;
+  const auto near = [](const TeacherPrediction& a, const TeacherPrediction& b, double bound) {
+    double worst = 0;
+    for (const auto& [x, y] : {std::pair{a.depth, b.depth}, {a.depth_conf, b.depth_conf},
+                               {a.extrinsics, b.extrinsics}, {a.intrinsics, b.intrinsics}}) {
+      const at::Tensor r = y.to(at::kCPU, at::kDouble);
+      const double scale = r.abs().max().item<double>() + 1e-12;
+      worst = std::max(worst, (x.to(at::kCPU, at::kDouble) - r).abs().max().item<double>() / scale);
+    }
+    EXPECT_LE(worst, bound);
+    return worst;
+  };
+  for (const char* precision : {"f32", "bf16"}) {
+    SCOPED_TRACE(precision);
+    config::Colon3rConfig c = Config("colon3r");
+    c.mutable_run()->set_device("cuda");
+    c.mutable_run()->set_precision(precision);
+    c.mutable_run()->set_cuda_graph_training(true);
+    AdaptationRunOptions o;
+    o.init_weights = theta0_;
+    ASSERT_OK_AND_ASSIGN(const AdaptationRun run, AdaptationRun::FromConfig(c, o));
+    ASSERT_TRUE(run.cuda_graphs);
+    ASSERT_OK_AND_ASSIGN(Teacher teacher, LoadTeacherWithState(run));
+    const ModelForward graphed = FrozenForward(teacher.model, run);
+    const auto predict = [&](bool graph) {
+      return graph ? PredictTeacher(graphed, target_, run.device, 1, 0, 0, 0)
+                   : PredictTeacher(*teacher.model, target_, run.device, 1, 0, 0, 0, run.forward);
+    };
+    ASSERT_OK_AND_ASSIGN(const TeacherPrediction first, predict(true));
+    ASSERT_OK_AND_ASSIGN(const TeacherPrediction first_eager, predict(false));
+    near(first, first_eager, 1e-5);
+    // A synced student: every trainable tensor moved.
+    model::NamedTensors student = CloneTensors(teacher.state.tensors());
+    {
+      c10::NoGradGuard no_grad;
+      at::manual_seed(3);
+      for (auto& [key, t] : student) t.add_(at::randn_like(t), 0.05);
+    }
+    training::GateDecision sync;
+    sync.update = 1;
+    sync.action = training::GateAction::kSync;
+    sync.teacher_version = 1;
+    ASSERT_OK(teacher.state.Apply(sync, student));
+    ASSERT_OK_AND_ASSIGN(const TeacherPrediction second, predict(true));
+    ASSERT_OK_AND_ASSIGN(const TeacherPrediction second_eager, predict(false));
+    near(second, second_eager, 1e-5);
+    EXPECT_GT(near(second_eager, first_eager, 1.0), 1e-3);  // the weights did change it
+    near(first, first_eager, 1e-5);                         // still the first replay's values
   }
 }
 

@@ -16,6 +16,7 @@
 #include <memory>
 #include <string>
 #include <tuple>
+#include <vector>
 
 #include "colon3r/model/layers.hpp"
 #include "colon3r/model/vggt.hpp"
@@ -168,6 +169,44 @@ TEST_P(CudaPrecision, GraphReplayEqualsEagerAndFollowsNewInputs) {
   }
   const auto wrong = (*graph)->Run(Images(frames_ + 1, frames_ + 1));
   EXPECT_EQ(wrong.status().code(), StatusCode::kInvalidArgument);
+}
+
+TEST_P(CudaPrecision, GraphOfAFrozenModelUnderAutocastEqualsEagerAndSeesWeightsChangedInPlace) {
+  // The teacher's case (adaptation::FrozenForward): official bf16 autocast, weights that the EMA
+  // step changes in place between replays. cuDNN's TF32 off for both paths (the float32 heads:
+  // the capture may pick another TF32 algorithm).
+  const ExactConvolutionsScope exact;
+  c10::NoGradGuard no_grad;
+  VggtForwardOptions options;
+  ASSERT_TRUE(model_->SetInferencePrecision(InferencePrecision::kAutocastBf16, &options).ok());
+  const std::vector<int64_t> shape = {1, frames_, 3, height_, width_};
+  const auto trainable = VggtGraph::Capture(model_, shape, options);
+  ASSERT_FALSE(trainable.ok());
+  EXPECT_EQ(trainable.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(trainable.status().message().find("trainable"), std::string::npos);
+  for (at::Tensor& p : model_->parameters()) p.requires_grad_(false);
+  auto graph = VggtGraph::Capture(model_, shape, options);
+  ASSERT_TRUE(graph.ok()) << graph.status().message();
+  at::Tensor before;
+  for (int64_t round = 0; round < 2; ++round) {
+    SCOPED_TRACE("round " + std::to_string(round));
+    if (round == 1) {
+      for (auto& item : model_->named_parameters()) {
+        if (item.key().rfind("depth_head.", 0) == 0) item.value().mul_(1.1);
+      }
+    }
+    const at::Tensor images = Images(frames_, frames_);
+    auto eager = model_->Forward(images, options);
+    ASSERT_TRUE(eager.ok());
+    auto replayed = (*graph)->Run(images);
+    ASSERT_TRUE(replayed.ok()) << replayed.status().message();
+    EXPECT_LE(MaxRelativeError(replayed->depth, eager->depth), 1e-5);
+    EXPECT_LE(MaxRelativeError(replayed->world_points, eager->world_points), 1e-5);
+    EXPECT_LE(MaxRelativeError(replayed->pose_enc, eager->pose_enc), 1e-5);
+    if (round == 0) before = replayed->depth.clone();
+  }
+  // The replay read the changed weights: the depth moved (same images).
+  EXPECT_GT(MeanRelativeError((*graph)->Run(Images(frames_, frames_))->depth, before), 1e-3);
 }
 
 // One attention layer with QK-norm and RoPE: batch, tokens, heads, head_dim, and whether the

@@ -68,6 +68,7 @@ struct Bench {
   std::optional<adaptation::WindowSampler> sampler;
   std::unique_ptr<adaptation::StudentTrainer> student;
   adaptation::Teacher teacher;
+  adaptation::ModelForward teacher_forward;  // FrozenForward of teacher.model
   std::optional<training::TeacherGate> gate;
   int64_t student_bytes = 0, resident_bytes = 0;  // GPU memory after the student, + teacher
 };
@@ -94,6 +95,7 @@ Result<std::unique_ptr<Bench>> SetUp(const Flags& flags, config::Colon3rConfig& 
   CudaSynchronize();
   b->student_bytes = CudaPeakAllocatedBytes();
   ASSIGN_OR_RETURN(b->teacher, adaptation::LoadTeacherWithState(b->run));
+  if (b->teacher.model) b->teacher_forward = adaptation::FrozenForward(b->teacher.model, b->run);
   b->gate.emplace(b->run.gate);
   CudaSynchronize();
   b->resident_bytes = CudaPeakAllocatedBytes();
@@ -139,9 +141,9 @@ Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases, bool census =
     auto t = Clock::now();
     const adaptation::TeacherState& state = b.teacher.state;
     ASSIGN_OR_RETURN(const adaptation::TeacherPrediction prediction,
-                     adaptation::PredictTeacher(*b.teacher.model, *in.target, run.device, k,
+                     adaptation::PredictTeacher(b.teacher_forward, *in.target, run.device, k,
                                                 in.target_index, state.version(),
-                                                state.weights_update(), run.forward));
+                                                state.weights_update()));
     predict = MsSince(t);
     phase_done();
     t = Clock::now();

@@ -10,6 +10,7 @@
 #include "colon3r/core/safetensors.hpp"
 #include "colon3r/model/checkpoint.hpp"
 #include "colon3r/model/parameter_groups.hpp"
+#include "colon3r/model/vggt_graph.hpp"
 #include "colon3r/model/vggt_training_graph.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #include "colon3r/training/schedules.hpp"
@@ -244,6 +245,25 @@ Result<Prediction> Predict(const ModelForward& forward, const data::WindowTensor
   ASSIGN_OR_RETURN(p.out, forward(w.images.to(device).unsqueeze(0)));
   p.depth = p.out.depth.squeeze(0).squeeze(-1);
   return p;
+}
+
+ModelForward FrozenForward(std::shared_ptr<model::Vggt> model, const AdaptationRun& run) {
+  const model::VggtForwardOptions options = run.forward;
+  if (!run.cuda_graphs) {
+    return [model, options](const at::Tensor& images) { return model->Forward(images, options); };
+  }
+  auto graphs = std::make_shared<std::map<std::vector<int64_t>, std::unique_ptr<model::VggtGraph>>>();
+  return [model, options, graphs](const at::Tensor& images) -> Result<model::VggtOutput> {
+    c10::NoGradGuard no_grad;
+    const std::vector<int64_t> shape = images.sizes().vec();
+    auto it = graphs->find(shape);
+    if (it == graphs->end()) {
+      ASSIGN_OR_RETURN(std::unique_ptr<model::VggtGraph> graph,
+                       model::VggtGraph::Capture(model, shape, options));
+      it = graphs->emplace(shape, std::move(graph)).first;
+    }
+    return it->second->Run(images);
+  };
 }
 
 namespace {

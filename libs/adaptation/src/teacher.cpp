@@ -13,17 +13,28 @@ Result<TeacherPrediction> PredictTeacher(model::Vggt& teacher, const data::Windo
                                          int64_t window_index, int64_t teacher_version,
                                          int64_t weights_update,
                                          const model::VggtForwardOptions& forward) {
+  return PredictTeacher(
+      [&](const at::Tensor& images) { return teacher.Forward(images, forward); }, window, device,
+      update, window_index, teacher_version, weights_update);
+}
+
+Result<TeacherPrediction> PredictTeacher(const ModelForward& forward,
+                                         const data::WindowTensors& window,
+                                         const at::Device& device, int64_t update,
+                                         int64_t window_index, int64_t teacher_version,
+                                         int64_t weights_update) {
   c10::NoGradGuard no_grad;
-  ASSIGN_OR_RETURN(Prediction tp, Predict(teacher, window, device, forward));
+  ASSIGN_OR_RETURN(Prediction tp, Predict(forward, window, device));
   TeacherPrediction p;
   p.update = update;
   p.window_index = window_index;
   p.teacher_version = teacher_version;
   p.weights_update = weights_update;
-  p.depth = tp.depth.contiguous();
-  p.depth_conf = tp.out.depth_conf.squeeze(0).contiguous();
-  p.extrinsics = tp.out.extrinsics.squeeze(0).contiguous();
-  p.intrinsics = tp.out.intrinsics.squeeze(0).contiguous();
+  // Copies: a graph's outputs are overwritten by its next replay (four small tensors).
+  p.depth = tp.depth.clone(at::MemoryFormat::Contiguous);
+  p.depth_conf = tp.out.depth_conf.squeeze(0).clone(at::MemoryFormat::Contiguous);
+  p.extrinsics = tp.out.extrinsics.squeeze(0).clone(at::MemoryFormat::Contiguous);
+  p.intrinsics = tp.out.intrinsics.squeeze(0).clone(at::MemoryFormat::Contiguous);
   return p;
 }
 

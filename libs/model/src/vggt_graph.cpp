@@ -18,8 +18,16 @@ Result<std::unique_ptr<VggtGraph>> VggtGraph::Capture(std::shared_ptr<Vggt> mode
     return FailedPreconditionError("VggtGraph: CUDA graphs need the model on a CUDA device");
   }
   if (options.autocast_dtype.has_value()) {
-    return FailedPreconditionError(
-        "VggtGraph: autocast is not captured; cast the weights once (InferencePrecision::kBf16)");
+    // Autocast caches its casts of leaf parameters that require grad: a cached cast made at
+    // capture would be freed when the region ends, and a replay would read freed memory. A
+    // frozen model's weights are cast anew inside the forward: captured like any other kernel.
+    for (const at::Tensor& p : model->parameters()) {
+      if (p.requires_grad()) {
+        return FailedPreconditionError(
+            "VggtGraph: autocast of a model with trainable parameters is not captured (its cast "
+            "cache); freeze the model or cast the weights once (InferencePrecision::kBf16)");
+      }
+    }
   }
   if (shape.size() != 5) {
     return InvalidArgumentError("VggtGraph: shape must be [B,S,3,H,W], got " + ShapeString(shape));

@@ -235,6 +235,8 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
   // TeacherState the gate's decisions move.
   ASSIGN_OR_RETURN(adaptation::Teacher loaded_teacher, adaptation::LoadTeacherWithState(run));
   const std::shared_ptr<Vggt> teacher_model = loaded_teacher.model;
+  const adaptation::ModelForward teacher_forward =
+      teacher_model ? adaptation::FrozenForward(teacher_model, run) : adaptation::ModelForward();
   adaptation::TeacherState& teacher = loaded_teacher.state;
   training::TeacherGate gate(run.gate);
 
@@ -281,9 +283,9 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
       in.target_index = sampler.Target(k);
       in.target = &target.window(in.target_index);
       ASSIGN_OR_RETURN(const adaptation::TeacherPrediction prediction,
-                       adaptation::PredictTeacher(*teacher_model, *in.target, run.device, k,
+                       adaptation::PredictTeacher(teacher_forward, *in.target, run.device, k,
                                                   in.target_index, teacher.version(),
-                                                  teacher.weights_update(), run.forward));
+                                                  teacher.weights_update()));
       ASSIGN_OR_RETURN(map, adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
                                                      run.reliability, run.device));
       in.reliability = &map;

@@ -112,6 +112,12 @@ Result<Prediction> Predict(model::Vggt& model, const data::WindowTensors& window
 using ModelForward = std::function<Result<model::VggtOutput>(const at::Tensor& images)>;
 Result<Prediction> Predict(const ModelForward& forward, const data::WindowTensors& window,
                            const at::Device& device);
+// A frozen model's forward for the run (the teacher's, with no gradient): Vggt::Forward with
+// run.forward, or with run.cuda_graphs one inference CUDA graph per input shape, captured at
+// first use (model::VggtGraph). Weights changed in place between calls (the EMA step, a synced
+// copy, a received snapshot) are seen by the next replay. The outputs of a replay are the graph's
+// own memory, overwritten by the next call of the same shape.
+ModelForward FrozenForward(std::shared_ptr<model::Vggt> model, const AdaptationRun& run);
 
 // L_src of one labeled window: the VGGT objective (metric GT unless normalize_scale).
 Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& model,

@@ -13,6 +13,7 @@
 
 #include "colon3r/adaptation/mode.hpp"
 #include "colon3r/adaptation/records.hpp"
+#include "colon3r/adaptation/run.hpp"
 #include "colon3r/core/status.hpp"
 #include "colon3r/data/window_tensors.hpp"
 #include "colon3r/model/parameter_groups.hpp"
@@ -29,6 +30,13 @@ Result<TeacherPrediction> PredictTeacher(model::Vggt& teacher, const data::Windo
                                          int64_t window_index, int64_t teacher_version,
                                          int64_t weights_update,
                                          const model::VggtForwardOptions& forward = {});
+// The same through `forward` (FrozenForward: eager or a CUDA graph's replay); the prediction's
+// tensors are its own copies, valid after the next forward.
+Result<TeacherPrediction> PredictTeacher(const ModelForward& forward,
+                                         const data::WindowTensors& window,
+                                         const at::Device& device, int64_t update,
+                                         int64_t window_index, int64_t teacher_version,
+                                         int64_t weights_update);
 
 // The teacher-side reliability of `window` from `prediction` (on `device`). The camera is the
 // prediction's or, with TargetCamera::kCalibrated, the window's own pinhole calibration. A teacher
@@ -68,8 +76,6 @@ class TeacherState {
 
 // Detached clones of `tensors` (a shadow teacher from the student's initial trainable tensors).
 model::NamedTensors CloneTensors(const model::NamedTensors& tensors);
-
-struct AdaptationRun;
 
 // The single process's teacher: the model of LoadTeacher and the TeacherState over its own
 // trainable tensors (mu = the gate's EMA momentum). Without target terms (source-only) a null

@@ -9,8 +9,9 @@
 //
 // The model must stay alive, on its CUDA device, with unchanged weights and dtypes; a change of
 // weights in place (copy_) is seen by the next replay, a reallocation (to(), a load that
-// replaces tensors) is not: capture again. Autocast regions are not captured (kAutocastBf16:
-// use kBf16, which casts the weights once).
+// replaces tensors) is not: capture again (the teacher's EMA and weight snapshots are copies in
+// place). Autocast (kAutocastBf16) is captured for a frozen model, its casts replayed each time;
+// a model with parameters that require grad is refused under autocast (kBf16 casts once).
 #pragma once
 
 #include <ATen/ATen.h>
@@ -27,8 +28,9 @@ namespace colon3r::model {
 
 class VggtGraph {
  public:
-  // shape: [B,S,3,H,W]. FailedPrecondition for a CPU model or autocast options; errors of the
-  // forward (InvalidArgument for the shape) and of the capture (Internal) as they come.
+  // shape: [B,S,3,H,W]. FailedPrecondition for a CPU model or autocast of a trainable model;
+  // errors of the forward (InvalidArgument for the shape) and of the capture (Internal) as they
+  // come.
   static Result<std::unique_ptr<VggtGraph>> Capture(std::shared_ptr<Vggt> model,
                                                     std::vector<int64_t> shape,
                                                     const VggtForwardOptions& options);
