@@ -512,7 +512,8 @@ TEST_F(StudentStepTest, CudaTeacherGraphPredictsLikeEagerAcrossWeightChanges) {
   // and a returned prediction is the caller's own (unchanged by the next replay).
   if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
   const ExactConvolutionsScope exact;
-  const auto near = [](const TeacherPrediction& a, const TeacherPrediction& b, double bound) {
+  // The largest difference of the four tensors, relative to each tensor's largest entry.
+  const auto apart = [](const TeacherPrediction& a, const TeacherPrediction& b) {
     double worst = 0;
     for (const auto& [x, y] : {std::pair{a.depth, b.depth}, {a.depth_conf, b.depth_conf},
                                {a.extrinsics, b.extrinsics}, {a.intrinsics, b.intrinsics}}) {
@@ -520,7 +521,6 @@ TEST_F(StudentStepTest, CudaTeacherGraphPredictsLikeEagerAcrossWeightChanges) {
       const double scale = r.abs().max().item<double>() + 1e-12;
       worst = std::max(worst, (x.to(at::kCPU, at::kDouble) - r).abs().max().item<double>() / scale);
     }
-    EXPECT_LE(worst, bound);
     return worst;
   };
   for (const char* precision : {"f32", "bf16"}) {
@@ -541,7 +541,7 @@ TEST_F(StudentStepTest, CudaTeacherGraphPredictsLikeEagerAcrossWeightChanges) {
     };
     ASSERT_OK_AND_ASSIGN(const TeacherPrediction first, predict(true));
     ASSERT_OK_AND_ASSIGN(const TeacherPrediction first_eager, predict(false));
-    near(first, first_eager, 1e-5);
+    EXPECT_LE(apart(first, first_eager), 1e-5);
     // A synced student: every trainable tensor moved.
     model::NamedTensors student = CloneTensors(teacher.state.tensors());
     {
@@ -556,9 +556,9 @@ TEST_F(StudentStepTest, CudaTeacherGraphPredictsLikeEagerAcrossWeightChanges) {
     ASSERT_OK(teacher.state.Apply(sync, student));
     ASSERT_OK_AND_ASSIGN(const TeacherPrediction second, predict(true));
     ASSERT_OK_AND_ASSIGN(const TeacherPrediction second_eager, predict(false));
-    near(second, second_eager, 1e-5);
-    EXPECT_GT(near(second_eager, first_eager, 1.0), 1e-3);  // the weights did change it
-    near(first, first_eager, 1e-5);                         // still the first replay's values
+    EXPECT_LE(apart(second, second_eager), 1e-5);
+    EXPECT_GT(apart(second_eager, first_eager), 1e-3);  // the weights did change it
+    EXPECT_LE(apart(first, first_eager), 1e-5);         // still the first replay's values
   }
 }
 

@@ -11,11 +11,9 @@
 #include <ATen/ATen.h>
 #include <ATen/CPUGeneratorImpl.h>
 #include <c10/core/GradMode.h>
-#include <torch/csrc/autograd/profiler_kineto.h>
 
 #include <cstdio>
 #include <functional>
-#include <set>
 #include <string>
 
 #include "colon3r/core/flags.hpp"
@@ -25,6 +23,7 @@
 #include "colon3r/model/vggt_config.hpp"
 #include "colon3r/reliability/options.hpp"
 #include "colon3r/reliability/reliability.hpp"
+#include "colon3r/tensor/kineto_trace.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #include "tool_main.hpp"
 
@@ -45,21 +44,6 @@ const std::vector<FlagSpec> kFlags = {
     {"repeat", "traced forwards", false, false, "2"},
     {"out", "the Chrome trace (JSON) to write", false, true, ""},
 };
-
-// The Kineto trace of `repeat` calls of `work` (after the caller's warm-up), saved to `out`.
-Status Trace(const std::function<Status()>& work, long long repeat, const std::string& out) {
-  namespace prof = torch::profiler::impl;
-  const prof::ProfilerConfig profiler(prof::ProfilerState::KINETO);
-  const std::set<prof::ActivityType> activities = {prof::ActivityType::CPU,
-                                                   prof::ActivityType::CUDA};
-  torch::autograd::profiler::prepareProfiler(profiler, activities);
-  torch::autograd::profiler::enableProfiler(profiler, activities);
-  for (long long i = 0; i < repeat; ++i) RETURN_IF_ERROR(work());
-  CudaSynchronize();
-  const auto result = torch::autograd::profiler::disableProfiler();
-  result->save(out);
-  return OkStatus();
-}
 
 // The reliability of one synthetic window, traced.
 Status RunReliability(long long frames, long long size, long long warmup, long long repeat,
@@ -92,7 +76,7 @@ Status RunReliability(long long frames, long long size, long long warmup, long l
   };
   for (long long i = 0; i < warmup; ++i) RETURN_IF_ERROR(work());
   CudaSynchronize();
-  RETURN_IF_ERROR(Trace(work, repeat, out));
+  RETURN_IF_ERROR(KinetoTrace(work, repeat, out));
   std::printf("vggt_profile: reliability, %lld frames of %lld px (%lld pairs): %lld runs -> %s\n",
               frames, size, frames * (frames - 1), repeat, out.c_str());
   return OkStatus();
@@ -139,7 +123,7 @@ Status Run(const Flags& flags) {
   for (long long i = 0; i < warmup; ++i) RETURN_IF_ERROR(vggt->Forward(images, options).status());
   CudaSynchronize();
 
-  RETURN_IF_ERROR(Trace([&] { return vggt->Forward(images, options).status(); }, repeat,
+  RETURN_IF_ERROR(KinetoTrace([&] { return vggt->Forward(images, options).status(); }, repeat,
                         flags.Get("out")));
   std::printf("vggt_profile: %s, %lld frames of %lld px, %s, fused %s, %s: %lld forwards -> %s\n",
               flags.Get("config").c_str(), frames, size, flags.Get("precision").c_str(),

@@ -4,7 +4,8 @@
 // Markdown table per phase (median and p90 over --updates timed updates after --warmup) and
 // optionally JSON. The same library calls as `colon3r adapt` (pipeline::Adapt), on the config's
 // data and device, without the state files and the log (nothing is written to the run).
-// The device is synchronised between phases so that each phase's time is its own.
+// The device is synchronised between phases so that each phase's time is its own. --trace writes
+// a Kineto trace of one more update (where the device's time goes; the profiler slows the host).
 #include <ATen/ATen.h>
 
 #include <algorithm>
@@ -28,6 +29,7 @@
 #include "colon3r/idl/colon3r_config.pb.h"
 #include "colon3r/model/checkpoint.hpp"
 #include "colon3r/model/parameter_groups.hpp"
+#include "colon3r/tensor/kineto_trace.hpp"
 #include "colon3r/tensor/op_census.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #include "colon3r/training/gate.hpp"
@@ -285,8 +287,9 @@ Status RunBenchUpdate(const Flags& flags) {
   ASSIGN_OR_RETURN(const long long updates, flags.GetIntAtLeast("updates", 1));
   ASSIGN_OR_RETURN(const long long warmup, flags.GetIntAtLeast("warmup", 0));
   const int64_t total = warmup + updates;
-  // One more update after the timed ones, for the operator census.
-  ASSIGN_OR_RETURN(std::unique_ptr<Bench> bench, SetUp(flags, config, total + 1));
+  // One more update after the timed ones, for the operator census; one more for --trace.
+  const bool trace = !flags.Get("trace").empty();
+  ASSIGN_OR_RETURN(std::unique_ptr<Bench> bench, SetUp(flags, config, total + (trace ? 2 : 1)));
   const adaptation::AdaptationRun& run = bench->run;
   GetLogger("bench")->info(
       "bench-update mode={} init={} device={} source_windows={} target_windows={} M_s={} "
@@ -298,6 +301,11 @@ Status RunBenchUpdate(const Flags& flags) {
   for (int64_t k = 1; k <= total; ++k) RETURN_IF_ERROR(TimeUpdate(*bench, k, k > warmup, phases));
   const double seconds = std::chrono::duration<double>(Clock::now() - t_all).count();
   RETURN_IF_ERROR(TimeUpdate(*bench, total + 1, /*timed=*/false, phases, /*census=*/true));
+  if (trace) {
+    RETURN_IF_ERROR(KinetoTrace([&] { return TimeUpdate(*bench, total + 2, false, phases); }, 1,
+                                flags.Get("trace")));
+    GetLogger("bench")->info("trace of update {} -> {}", total + 2, flags.Get("trace"));
+  }
   return Report(flags, config, *bench, phases, updates, warmup, seconds);
 }
 
@@ -308,7 +316,7 @@ Command BenchUpdateCommand() {
           "stage-2 update benchmark: time per phase (teacher, reliability, student step, gate) "
           "and peak GPU memory, on the config's data and device",
           "colon3r bench-update --config F [--init W | --random-theta0] [--mode M] "
-          "[--updates 10] [--warmup 2] [--json FILE]",
+          "[--updates 10] [--warmup 2] [--json FILE] [--trace FILE]",
           {{"config", "pipeline configuration (.pbtxt), as for colon3r adapt", false, true, ""},
            {"init", "Theta_0 weights (default: <run>/checkpoints/theta0.safetensors)", false,
             false, ""},
@@ -318,7 +326,11 @@ Command BenchUpdateCommand() {
            {"mode", "override adaptation.mode", false, false, ""},
            {"updates", "timed updates", false, false, "10"},
            {"warmup", "untimed updates first", false, false, "2"},
-           {"json", "also write the table to this JSON file", false, false, ""}},
+           {"json", "also write the table to this JSON file", false, false, ""},
+           {"trace",
+            "a Kineto trace (Chrome JSON, tools/gpu/trace_summary.py) of one more update, after "
+            "the census",
+            false, false, ""}},
           &RunBenchUpdate};
 }
 

@@ -11,7 +11,8 @@
 #            run.activation_checkpointing (the student card's peak memory); COLON3R_BENCH_UPDATES
 #            picks variants (default: small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt;
 #            `small` runs with run.batch_source_microbatches, a *-seq variant without it, a
-#            *-graph variant with run.cuda_graph_training);
+#            *-graph variant with run.cuda_graph_training; COLON3R_BENCH_TRACE=1 adds a Kineto
+#            trace of one more update per variant, summarised by tools/gpu/trace_summary.py);
 #   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the heads'
 #            two switches (off by default until measured) off, then the three heads on three
 #            CUDA streams (COLON3R_CONCURRENT_HEADS), channels-last token maps in the DPT heads
@@ -123,9 +124,17 @@ run { dir: "$D/run-$variant" device: "cuda" precision: "$precision" activation_c
 CFG
         echo "### $variant (run.precision $precision, activation checkpointing $ckpt, batched source $batch, CUDA graphs $graphs)"
         # A variant that fails (out of memory, a capture error) leaves the others their turn.
+        # COLON3R_BENCH_TRACE=1: a Kineto trace of one more update, summarised (GPU busy share of
+        # its span, kernel time per family: where a graph-replayed update's time goes).
+        trace=(); [ "${COLON3R_BENCH_TRACE:-0}" = 1 ] && trace=(--trace "$D/trace-$variant.json")
         "$BIN" bench-update --config "$D/$variant.pbtxt" --random-theta0 --updates "$updates" \
-          --warmup 2 --json "$R/bench-update-$variant.json" | tee "$R/bench-update-$variant.md" ||
-          echo "gpu/bench: update variant $variant failed (rc $?)"
+          --warmup 2 --json "$R/bench-update-$variant.json" "${trace[@]}" |
+          tee "$R/bench-update-$variant.md" || echo "gpu/bench: update variant $variant failed (rc $?)"
+        if [ ${#trace[@]} -gt 0 ] && [ -f "$D/trace-$variant.json" ]; then
+          echo "#### $variant: Kineto trace of one update" && echo
+          python3 tools/gpu/trace_summary.py "$D/trace-$variant.json" 1 --top 15 |
+            tee "$R/trace-update-$variant.md" || true
+        fi
       done
       ;;
     *) echo "gpu/bench: unknown part '$part' (predict, heads, split, update, reliability, ceiling)" >&2; exit 2 ;;

@@ -68,7 +68,7 @@ for step in $STEPS; do
   if [ "$step" = gtest ]; then
     B=${COLON3R_BUILD_DIR:-build-gpu}/tests
     # model_test's GPU tests, the training graphs' (alone: a crash there must not take the
-    # others), then tensor_test's (the stream fork / join, the operator census) and
+    # others), then tensor_test's (the stream fork / join, the operator census, the trace) and
     # reliability_test's, each run whatever the one before gave; rc is the first failure's.
     rc_all=0
     gt() {  # binary, filter: appends to the step's table and log
@@ -78,7 +78,7 @@ for step in $STEPS; do
     : > "$OUT/$step/table.md"
     gt "$left" model_test "${COLON3R_SESSION_GTEST:-*Cuda*:*Fused*:*Concurrent*}:-*TrainingGraph*"
     gt 60 model_test '*TrainingGraph*'
-    gt 60 tensor_test 'RunConcurrently.*:OpCensus.*'
+    gt 60 tensor_test 'RunConcurrently.*:OpCensus.*:KinetoTrace.*'
     gt 60 reliability_test '*Cuda*:*Fused*'
     gt 90 adaptation_test '*Cuda*'
     (exit "$rc_all")

@@ -252,7 +252,8 @@ ModelForward FrozenForward(std::shared_ptr<model::Vggt> model, const AdaptationR
   if (!run.cuda_graphs) {
     return [model, options](const at::Tensor& images) { return model->Forward(images, options); };
   }
-  auto graphs = std::make_shared<std::map<std::vector<int64_t>, std::unique_ptr<model::VggtGraph>>>();
+  using Graphs = std::map<std::vector<int64_t>, std::unique_ptr<model::VggtGraph>>;
+  auto graphs = std::make_shared<Graphs>();
   return [model, options, graphs](const at::Tensor& images) -> Result<model::VggtOutput> {
     c10::NoGradGuard no_grad;
     const std::vector<int64_t> shape = images.sizes().vec();
