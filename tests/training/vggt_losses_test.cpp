@@ -484,3 +484,173 @@ TEST(VggtLossOptions, ValidateNamesTheViolatedField) {
 
 }  // namespace
 }  // namespace colon3r::training
+
+namespace colon3r::training {
+namespace {
+
+// Five batch items from the square case, one per branch of the official code: the fixture's
+// own; perturbed predictions; 1,010 valid pixels (above the quantile filter's 1,000, but fewer
+// than 1,001 below the quantile: its fallback to all values); 600 (no filter); 50 (fewer than
+// 100: zero depth and point losses; first frame below 100: no camera term).
+struct PerItemCase {
+  VggtPredictions predictions;
+  VggtBatch batch;
+};
+
+PerItemCase FiveItems(const FixtureCase& c) {
+  const int64_t items = 5;
+  auto repeat = [&](const at::Tensor& t) {
+    std::vector<int64_t> times(t.dim(), 1);
+    times[0] = items;
+    return t.repeat(times);
+  };
+  PerItemCase out;
+  for (const at::Tensor& p : c.predictions.pose_enc_list) {
+    at::Tensor r = repeat(p);
+    r[1] += 0.05 * at::arange(9, r.options());
+    out.predictions.pose_enc_list.push_back(r);
+  }
+  out.predictions.depth = repeat(c.predictions.depth);
+  out.predictions.depth[1] *= 1.3;
+  out.predictions.depth_conf = repeat(c.predictions.depth_conf);
+  out.predictions.depth_conf[1] += 0.5;
+  out.predictions.world_points = repeat(c.predictions.world_points);
+  out.predictions.world_points[1] += 0.1;
+  out.predictions.world_points_conf = repeat(c.predictions.world_points_conf);
+  out.batch.extrinsics = repeat(c.batch.extrinsics);
+  out.batch.intrinsics = repeat(c.batch.intrinsics);
+  out.batch.depths = repeat(c.batch.depths);
+  out.batch.world_points = repeat(c.batch.world_points);
+  out.batch.images = repeat(c.batch.images);
+  at::Tensor mask = repeat(c.batch.point_masks).to(at::kBool);
+  // Items 2-4 keep only their first `valid` mask pixels in raster order (frames 0, 1, 2).
+  const int64_t counts[] = {1010, 600, 50};
+  for (int64_t i = 0; i < 3; ++i) {
+    at::Tensor item = mask[2 + i].reshape({-1});
+    const at::Tensor rank = item.to(at::kLong).cumsum(0);
+    item.logical_and_(rank <= counts[i]);
+  }
+  out.batch.point_masks = mask;
+  return out;
+}
+
+// Item i of every prediction (detached) and of the batch: the official path's input.
+std::pair<VggtPredictions, VggtBatch> Item(const PerItemCase& c, int64_t i) {
+  auto one = [i](const at::Tensor& t) { return t.narrow(0, i, 1); };
+  VggtPredictions p;
+  for (const at::Tensor& pose : c.predictions.pose_enc_list) p.pose_enc_list.push_back(one(pose));
+  p.depth = one(c.predictions.depth);
+  p.depth_conf = one(c.predictions.depth_conf);
+  p.world_points = one(c.predictions.world_points);
+  p.world_points_conf = one(c.predictions.world_points_conf);
+  VggtBatch b;
+  b.extrinsics = one(c.batch.extrinsics);
+  b.intrinsics = one(c.batch.intrinsics);
+  b.depths = one(c.batch.depths);
+  b.world_points = one(c.batch.world_points);
+  b.point_masks = one(c.batch.point_masks);
+  b.images = one(c.batch.images);
+  return {p, b};
+}
+
+std::vector<at::Tensor> Leaves(const VggtPredictions& p) {
+  std::vector<at::Tensor> out = p.pose_enc_list;
+  out.insert(out.end(), {p.depth, p.depth_conf, p.world_points, p.world_points_conf});
+  return out;
+}
+
+// Each item's dictionary of the per-item path equals the official losses of that item alone,
+// key by key (float64: 1e-12 relative, the summation order), for the default options and for
+// every other spatial term, camera norm and the filter off; so do the gradients of the summed
+// objectives (1e-10 of each tensor's largest entry).
+TEST(VggtLossesPerItem, EveryItemEqualsTheOfficialLossesOfThatItemAlone) {
+  ASSERT_OK_AND_ASSIGN(FixtureCase fixture, LoadCase("square", "f64"));
+  const PerItemCase c = FiveItems(fixture);
+  std::vector<VggtLossOptions> option_sets(5);
+  option_sets[1].depth.gradient_loss = GradientLossType::kGradConf;
+  option_sets[1].point.gradient_loss = GradientLossType::kNormalConf;
+  option_sets[1].camera.loss_type = CameraLossType::kL2;
+  option_sets[2].depth.gradient_loss = GradientLossType::kNone;
+  option_sets[2].depth.valid_range = 0;
+  option_sets[2].point.gradient_loss = GradientLossType::kGrad;
+  option_sets[3].point.enabled = false;
+  option_sets[3].depth.sanitize_spatial_term = false;
+  option_sets[4].camera.enabled = false;
+  option_sets[4].depth.valid_range = 0.5;
+  for (size_t o = 0; o < option_sets.size(); ++o) {
+    SCOPED_TRACE("option set " + std::to_string(o));
+    const VggtLossOptions& options = option_sets[o];
+    const VggtPredictions batched = RequiringGrad(c.predictions);
+    ASSERT_OK_AND_ASSIGN(const auto per_item, ComputeVggtLossesPerItem(batched, c.batch, options));
+    ASSERT_EQ(per_item.size(), 5u);
+    at::Tensor total;
+    std::vector<at::Tensor> reference_grads;
+    for (int64_t i = 0; i < 5; ++i) {
+      SCOPED_TRACE("item " + std::to_string(i));
+      auto [pred, batch] = Item(c, i);
+      const VggtPredictions alone = RequiringGrad(pred);
+      ASSERT_OK_AND_ASSIGN(const auto official, ComputeVggtLosses(alone, batch, options));
+      ASSERT_EQ(per_item[i].size(), official.size());
+      for (const auto& [key, want] : official) {
+        ASSERT_TRUE(per_item[i].count(key)) << key;
+        const at::Tensor& got = per_item[i].at(key);
+        EXPECT_EQ(got.dim(), 0) << key;
+        EXPECT_TRUE(got.requires_grad()) << key;
+        EXPECT_LE(RelativeError(Value(per_item[i], key), Value(official, key)), 1e-12)
+            << key << ": " << Value(per_item[i], key) << " vs " << Value(official, key);
+      }
+      official.at("objective").backward();
+      std::vector<at::Tensor> grads;
+      for (const at::Tensor& t : Leaves(alone)) {
+        grads.push_back(t.grad().defined() ? t.grad() : at::zeros_like(t));
+      }
+      if (reference_grads.empty()) {
+        reference_grads = grads;
+      } else {
+        for (size_t g = 0; g < grads.size(); ++g) {
+          reference_grads[g] = at::cat({reference_grads[g], grads[g]});
+        }
+      }
+      total = i == 0 ? per_item[i].at("objective") : total + per_item[i].at("objective");
+    }
+    total.backward();
+    const std::vector<at::Tensor> leaves = Leaves(batched);
+    for (size_t g = 0; g < leaves.size(); ++g) {
+      const at::Tensor got = leaves[g].grad().defined() ? leaves[g].grad()
+                                                        : at::zeros_like(leaves[g]);
+      const double scale = reference_grads[g].abs().max().item<double>() + 1e-300;
+      EXPECT_LE((got - reference_grads[g]).abs().max().item<double>() / scale, 1e-10)
+          << "gradient of leaf " << g;
+    }
+  }
+}
+
+// The branches the five items are meant to reach are reached: the filter drops values of item
+// 0, falls back for item 2 (1,010 valid, fewer than 1,001 below its quantile), is off for item 3;
+// item 4 has zero depth and point losses and no camera term.
+TEST(VggtLossesPerItem, TheFiveItemsReachEveryBranch) {
+  ASSERT_OK_AND_ASSIGN(FixtureCase fixture, LoadCase("square", "f64"));
+  const PerItemCase c = FiveItems(fixture);
+  ASSERT_OK_AND_ASSIGN(const auto per_item, ComputeVggtLossesPerItem(c.predictions, c.batch));
+  EXPECT_EQ(Value(per_item[4], "loss_depth"), 0.0);
+  EXPECT_EQ(Value(per_item[4], "loss_point"), 0.0);
+  EXPECT_EQ(Value(per_item[4], "loss_camera"), 0.0);
+  EXPECT_GT(Value(per_item[3], "loss_depth"), 0.0);
+  EXPECT_GT(Value(per_item[3], "loss_camera"), 0.0);
+  // Item 2: 1,010 values, the nearest-rank 0.98 quantile is the 990th: at most 989 below.
+  const at::Tensor m = c.batch.point_masks[2];
+  EXPECT_EQ(m.sum().item<int64_t>(), 1010);
+  // The mean over all valid regression errors of item 2 (the fallback) is its loss_reg_depth.
+  const at::Tensor err =
+      (c.predictions.depth[2].squeeze(-1) - c.batch.depths[2]).abs().masked_select(m);
+  EXPECT_NEAR(Value(per_item[2], "loss_reg_depth"), err.mean().item<double>(), 1e-12);
+  // Item 0: filtered, below the mean of all its values.
+  const at::Tensor all0 =
+      (c.predictions.depth[0].squeeze(-1) - c.batch.depths[0])
+          .abs()
+          .masked_select(c.batch.point_masks[0].to(at::kBool));
+  EXPECT_LT(Value(per_item[0], "loss_reg_depth"), all0.mean().item<double>() - 1e-9);
+}
+
+}  // namespace
+}  // namespace colon3r::training

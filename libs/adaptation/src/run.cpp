@@ -358,13 +358,47 @@ Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
   std::vector<at::Tensor> images;
   for (const data::WindowTensors* w : windows) images.push_back(w->images);
   ASSIGN_OR_RETURN(const model::VggtOutput out, forward(at::stack(images).to(device)));
-  std::vector<std::map<std::string, at::Tensor>> losses;
-  for (size_t v = 0; v < windows.size(); ++v) {
-    ASSIGN_OR_RETURN(auto l, LossesOfSlice(out, static_cast<int64_t>(v), *windows[v], device,
-                                           normalize));
-    losses.push_back(std::move(l));
+  if (windows.size() == 1) {
+    ASSIGN_OR_RETURN(auto l, LossesOfSlice(out, 0, *windows.front(), device, normalize));
+    return std::vector<std::map<std::string, at::Tensor>>{std::move(l)};
   }
-  return losses;
+  // Every window's own (normalised) ground truth, one batch; the losses of each item alone
+  // (ComputeVggtLossesPerItem: one pass over the batch, no device read).
+  std::vector<training::VggtBatch> parts;
+  for (size_t v = 0; v < windows.size(); ++v) {
+    const data::WindowTensors* w = windows[v];
+    if (!w->depth.defined() || !w->world_points.defined() || !w->valid.defined() ||
+        !w->extrinsics.defined() || !w->intrinsics.defined()) {
+      return InvalidArgumentError("source window " + std::to_string(v) +
+                                  " of the batch: no complete ground truth (depth, world_points, "
+                                  "valid, extrinsics, intrinsics)");
+    }
+    training::VggtBatch batch = BatchOf(*w, device);
+    if (normalize) {
+      ASSIGN_OR_RETURN(training::VggtNormalizedBatch n, training::NormalizeVggtBatch(batch));
+      batch = n.batch;
+    }
+    parts.push_back(std::move(batch));
+  }
+  const auto cat = [&parts](at::Tensor training::VggtBatch::*field) {
+    std::vector<at::Tensor> all;
+    for (const training::VggtBatch& b : parts) all.push_back(b.*field);
+    return all.front().defined() ? at::cat(all) : at::Tensor();
+  };
+  training::VggtBatch batch;
+  batch.extrinsics = cat(&training::VggtBatch::extrinsics);
+  batch.intrinsics = cat(&training::VggtBatch::intrinsics);
+  batch.depths = cat(&training::VggtBatch::depths);
+  batch.world_points = cat(&training::VggtBatch::world_points);
+  batch.point_masks = cat(&training::VggtBatch::point_masks);
+  batch.images = cat(&training::VggtBatch::images);
+  training::VggtPredictions pred;
+  pred.pose_enc_list = out.pose_enc_list;
+  pred.depth = out.depth;
+  pred.depth_conf = out.depth_conf;
+  pred.world_points = out.world_points;
+  pred.world_points_conf = out.world_points_conf;
+  return training::ComputeVggtLossesPerItem(pred, batch);
 }
 
 Result<model::VggtForwardOptions> TrainingForwardOptions(const config::Colon3rConfig& config,

@@ -73,11 +73,11 @@ at::Tensor FilterByQuantile(at::Tensor loss, double q) {
   return loss;
 }
 
-// Upstream gradient_loss on [N,H,W,C] with mask [N,H,W]; nullopt for the Python 0 it returns
-// when no pixel is valid.
-std::optional<at::Tensor> GradientLoss(const at::Tensor& prediction, const at::Tensor& target,
-                                       const at::Tensor& mask_hw, const at::Tensor& conf,
-                                       bool sanitize) {
+// Upstream gradient_loss on [N,H,W,C] with mask [N,H,W] up to its last reduction: each frame's
+// summed spatial term [N] and valid element count [N].
+std::pair<at::Tensor, at::Tensor> GradientSums(const at::Tensor& prediction,
+                                               const at::Tensor& target, const at::Tensor& mask_hw,
+                                               const at::Tensor& conf, bool sanitize) {
   const int64_t h = prediction.size(1);
   const int64_t w = prediction.size(2);
   const int64_t c = prediction.size(3);
@@ -110,7 +110,14 @@ std::optional<at::Tensor> GradientLoss(const at::Tensor& prediction, const at::T
       grad_y = FixInfNan(grad_y, std::nullopt);
     }
   }
-  const at::Tensor per_item = grad_x.sum({1, 2, 3}) + grad_y.sum({1, 2, 3});
+  return {grad_x.sum({1, 2, 3}) + grad_y.sum({1, 2, 3}), valid_count};
+}
+
+// Upstream gradient_loss; nullopt for the Python 0 it returns when no pixel is valid.
+std::optional<at::Tensor> GradientLoss(const at::Tensor& prediction, const at::Tensor& target,
+                                       const at::Tensor& mask_hw, const at::Tensor& conf,
+                                       bool sanitize) {
+  const auto [per_item, valid_count] = GradientSums(prediction, target, mask_hw, conf, sanitize);
   const at::Tensor divisor = valid_count.sum();
   if (divisor.item<int64_t>() == 0) return std::nullopt;
   return per_item.sum() / divisor;
@@ -255,9 +262,10 @@ RegressionTerms RegressionLoss(const at::Tensor& pred, const at::Tensor& gt, con
   return {reduce(loss_conf), loss_grad, reduce(loss_reg)};
 }
 
-// Upstream camera_loss_single on [N,S,9] -> (T, R, FL).
-std::vector<at::Tensor> CameraLossSingle(const at::Tensor& pred, const at::Tensor& gt,
-                                         CameraLossType type) {
+// Upstream camera_loss_single on [N,S,9] before its means: the sanitised element errors of T,
+// R and FL.
+std::vector<at::Tensor> CameraErrors(const at::Tensor& pred, const at::Tensor& gt,
+                                     CameraLossType type) {
   const at::Tensor d_t = pred.narrow(-1, 0, 3) - gt.narrow(-1, 0, 3);
   const at::Tensor d_r = pred.narrow(-1, 3, 4) - gt.narrow(-1, 3, 4);
   const at::Tensor d_fl = pred.narrow(-1, 7, pred.size(-1) - 7) - gt.narrow(-1, 7, gt.size(-1) - 7);
@@ -272,8 +280,15 @@ std::vector<at::Tensor> CameraLossSingle(const at::Tensor& pred, const at::Tenso
     loss_r = at::linalg_vector_norm(d_r, 2, at::IntArrayRef(last_dim));
     loss_fl = at::linalg_vector_norm(d_fl, 2, at::IntArrayRef(last_dim));
   }
-  return {FixInfNan(loss_t).clamp_max(kHardMax).mean(), FixInfNan(loss_r).mean(),
-          FixInfNan(loss_fl).mean()};
+  return {FixInfNan(loss_t).clamp_max(kHardMax), FixInfNan(loss_r), FixInfNan(loss_fl)};
+}
+
+// Upstream camera_loss_single on [N,S,9] -> (T, R, FL).
+std::vector<at::Tensor> CameraLossSingle(const at::Tensor& pred, const at::Tensor& gt,
+                                         CameraLossType type) {
+  std::vector<at::Tensor> terms = CameraErrors(pred, gt, type);
+  for (at::Tensor& t : terms) t = t.mean();
+  return terms;
 }
 
 Status ValidateRegression(const VggtRegressionLossOptions& o, const std::string& name) {
@@ -328,9 +343,10 @@ Result<at::Tensor> GroundTruth(const at::Tensor& t, const std::string& name,
 
 using LossMap = std::map<std::string, at::Tensor>;
 
-Result<LossMap> CameraLosses(const VggtPredictions& predictions, const VggtBatch& batch,
-                             const VggtCameraLossOptions& options, const at::Tensor& mask,
-                             int64_t b, int64_t s, int64_t h, int64_t w) {
+// The camera loss's target [B,S,9] after the predictions' and the batch's checks.
+Result<at::Tensor> CameraTarget(const VggtPredictions& predictions, const VggtBatch& batch,
+                                const VggtCameraLossOptions& options, int64_t b, int64_t s,
+                                int64_t h, int64_t w) {
   if (predictions.pose_enc_list.empty()) {
     return InvalidArgumentError(
         "predictions.pose_enc_list: expected at least one iteration [B,S,9], got none");
@@ -352,23 +368,18 @@ Result<LossMap> CameraLosses(const VggtPredictions& predictions, const VggtBatch
 
   at::Tensor gt_encoding = geometry::ExtriIntriToPoseEncoding(extrinsics, intrinsics, h, w);
   if (options.round_gt_encoding_to_float32) gt_encoding = gt_encoding.to(at::kFloat);
-  gt_encoding = gt_encoding.to(first.scalar_type());
+  return gt_encoding.to(first.scalar_type());
+}
 
-  const at::Tensor valid_items =
-      at::nonzero(mask.select(1, 0).sum({-1, -2}) > kMinFirstFramePixels).reshape({-1});
-  const bool any_valid = valid_items.numel() > 0;
+// The four camera keys of the total over the pose iterations of `term(k)` (T, R, FL).
+template <typename Term>
+LossMap CameraKeys(const VggtPredictions& predictions, const VggtCameraLossOptions& options,
+                   Term term) {
   const auto n = static_cast<int64_t>(predictions.pose_enc_list.size());
   at::Tensor total_t, total_r, total_fl;
   for (int64_t k = 0; k < n; ++k) {
     const double stage_weight = std::pow(options.gamma, static_cast<double>(n - k - 1));
-    const at::Tensor& pred = predictions.pose_enc_list[k];
-    std::vector<at::Tensor> terms;
-    if (any_valid) {
-      terms = CameraLossSingle(pred.index_select(0, valid_items),
-                               gt_encoding.index_select(0, valid_items), options.loss_type);
-    } else {
-      terms = {GraphZero(pred), GraphZero(pred), GraphZero(pred)};
-    }
+    const std::vector<at::Tensor> terms = term(k);
     const at::Tensor wt = terms[0] * stage_weight;
     const at::Tensor wr = terms[1] * stage_weight;
     const at::Tensor wf = terms[2] * stage_weight;
@@ -386,8 +397,30 @@ Result<LossMap> CameraLosses(const VggtPredictions& predictions, const VggtBatch
                  {"loss_FL", loss_fl}};
 }
 
+LossMap CameraLosses(const VggtPredictions& predictions, const at::Tensor& gt_encoding,
+                     const VggtCameraLossOptions& options, const at::Tensor& mask) {
+  const at::Tensor valid_items =
+      at::nonzero(mask.select(1, 0).sum({-1, -2}) > kMinFirstFramePixels).reshape({-1});
+  const bool any_valid = valid_items.numel() > 0;
+  return CameraKeys(predictions, options, [&](int64_t k) -> std::vector<at::Tensor> {
+    const at::Tensor& pred = predictions.pose_enc_list[k];
+    if (!any_valid) return {GraphZero(pred), GraphZero(pred), GraphZero(pred)};
+    return CameraLossSingle(pred.index_select(0, valid_items),
+                            gt_encoding.index_select(0, valid_items), options.loss_type);
+  });
+}
+
+// The keys of a regression group from its three terms.
+LossMap RegressionKeys(const RegressionTerms& terms, const VggtRegressionLossOptions& options,
+                       const std::string& suffix) {
+  return LossMap{{"loss_conf_" + suffix, terms.conf},
+                 {"loss_reg_" + suffix, terms.reg},
+                 {"loss_grad_" + suffix, terms.grad},
+                 {"loss_" + suffix, (terms.conf + terms.reg + terms.grad) * options.weight}};
+}
+
 // Depth (channel 1) or point (channel 3) losses under the keys loss_{conf,reg,grad}_<suffix>.
-Result<LossMap> RegressionLosses(const at::Tensor& pred, const at::Tensor& conf,
+LossMap RegressionLosses(const at::Tensor& pred, const at::Tensor& conf,
                                  const at::Tensor& gt, const at::Tensor& mask,
                                  const VggtRegressionLossOptions& options,
                                  const std::string& suffix) {
@@ -398,10 +431,7 @@ Result<LossMap> RegressionLosses(const at::Tensor& pred, const at::Tensor& conf,
   } else {
     terms = RegressionLoss(pred, FixInfNan(gt), mask, conf, options);
   }
-  return LossMap{{"loss_conf_" + suffix, terms.conf},
-                 {"loss_reg_" + suffix, terms.reg},
-                 {"loss_grad_" + suffix, terms.grad},
-                 {"loss_" + suffix, (terms.conf + terms.reg + terms.grad) * options.weight}};
+  return RegressionKeys(terms, options, suffix);
 }
 
 }  // namespace
@@ -458,16 +488,31 @@ Status VggtLossOptions::Validate() const {
   return OkStatus();
 }
 
-Result<std::map<std::string, at::Tensor>> ComputeVggtLosses(const VggtPredictions& predictions,
-                                                            const VggtBatch& batch,
-                                                            const VggtLossOptions& options) {
+namespace {
+
+// The checked inputs of an enabled loss set: the mask and the ground truth on the predictions'
+// device, in their dtype.
+struct Inputs {
+  int64_t b = 0, s = 0, h = 0, w = 0;
+  at::Tensor mask;         // [B,S,H,W] bool
+  at::Tensor gt_encoding;  // camera: [B,S,9]
+  at::Tensor gt_depth;     // depth: [B,S,H,W,1], not yet sanitised
+  at::Tensor gt_points;    // point: [B,S,H,W,3], not yet sanitised
+};
+
+Result<Inputs> CheckInputs(const VggtPredictions& predictions, const VggtBatch& batch,
+                           const VggtLossOptions& options) {
   RETURN_IF_ERROR(options.Validate());
   if (!batch.point_masks.defined() || batch.point_masks.dim() != 4) {
     RETURN_IF_ERROR(
         CheckShape(batch.point_masks, "batch.point_masks", "[B,S,H,W]", {-1, -1, -1, -1}));
   }
-  const int64_t b = batch.point_masks.size(0), s = batch.point_masks.size(1);
-  const int64_t h = batch.point_masks.size(2), w = batch.point_masks.size(3);
+  Inputs in;
+  in.b = batch.point_masks.size(0);
+  in.s = batch.point_masks.size(1);
+  in.h = batch.point_masks.size(2);
+  in.w = batch.point_masks.size(3);
+  const int64_t b = in.b, s = in.s, h = in.h, w = in.w;
   const std::vector<int64_t> bshw{b, s, h, w};
 
   // Every prediction must share the device of the first one read.
@@ -481,18 +526,11 @@ Result<std::map<std::string, at::Tensor>> ComputeVggtLosses(const VggtPrediction
   if (options.depth.enabled) first_device(predictions.depth);
   if (options.point.enabled) first_device(predictions.world_points);
   if (!device) device = at::Device(at::kCPU);
-  ASSIGN_OR_RETURN(const at::Tensor mask, MaskOf(batch, bshw, *device));
+  ASSIGN_OR_RETURN(in.mask, MaskOf(batch, bshw, *device));
 
-  LossMap losses;
-  at::Tensor objective;
-  auto add = [&objective](const at::Tensor& term) {
-    objective = objective.defined() ? objective + term : term;
-  };
   if (options.camera.enabled) {
-    ASSIGN_OR_RETURN(LossMap camera,
-                     CameraLosses(predictions, batch, options.camera, mask, b, s, h, w));
-    add(camera.at("loss_camera") * options.camera.weight);
-    losses.insert(camera.begin(), camera.end());
+    ASSIGN_OR_RETURN(in.gt_encoding,
+                     CameraTarget(predictions, batch, options.camera, b, s, h, w));
   }
   if (options.depth.enabled) {
     RETURN_IF_ERROR(CheckPrediction(predictions.depth, "predictions.depth", "[B,S,H,W,1]",
@@ -501,28 +539,235 @@ Result<std::map<std::string, at::Tensor>> ComputeVggtLosses(const VggtPrediction
                                     bshw, *device));
     ASSIGN_OR_RETURN(const at::Tensor gt_depth, GroundTruth(batch.depths, "batch.depths",
                                                             "[B,S,H,W]", bshw, predictions.depth));
-    ASSIGN_OR_RETURN(LossMap depth,
-                     RegressionLosses(predictions.depth, predictions.depth_conf,
-                                      gt_depth.unsqueeze(-1), mask, options.depth, "depth"));
-    add(depth.at("loss_depth"));
-    losses.insert(depth.begin(), depth.end());
+    in.gt_depth = gt_depth.unsqueeze(-1);
   }
   if (options.point.enabled) {
     RETURN_IF_ERROR(CheckPrediction(predictions.world_points, "predictions.world_points",
                                     "[B,S,H,W,3]", {b, s, h, w, 3}, *device));
     RETURN_IF_ERROR(CheckPrediction(predictions.world_points_conf, "predictions.world_points_conf",
                                     "[B,S,H,W]", bshw, *device));
-    ASSIGN_OR_RETURN(const at::Tensor gt_points,
+    ASSIGN_OR_RETURN(in.gt_points,
                      GroundTruth(batch.world_points, "batch.world_points", "[B,S,H,W,3]",
                                  {b, s, h, w, 3}, predictions.world_points));
-    ASSIGN_OR_RETURN(LossMap point,
-                     RegressionLosses(predictions.world_points, predictions.world_points_conf,
-                                      gt_points, mask, options.point, "point"));
-    add(point.at("loss_point"));
-    losses.insert(point.begin(), point.end());
   }
-  losses["objective"] = objective;
+  return in;
+}
+
+// The objective of a dictionary of the enabled groups, in the official order.
+at::Tensor Objective(const LossMap& losses, const VggtLossOptions& options) {
+  at::Tensor objective;
+  auto add = [&objective](const at::Tensor& term) {
+    objective = objective.defined() ? objective + term : term;
+  };
+  if (options.camera.enabled) add(losses.at("loss_camera") * options.camera.weight);
+  if (options.depth.enabled) add(losses.at("loss_depth"));
+  if (options.point.enabled) add(losses.at("loss_point"));
+  return objective;
+}
+
+// ---- The per-item path: every reduction over one batch item, every choice a mask. ----
+
+// x [B, ...] -> [B]: the sum / mean of each item's entries.
+at::Tensor ItemSum(const at::Tensor& x) { return x.reshape({x.size(0), -1}).sum(1); }
+at::Tensor ItemMean(const at::Tensor& x) { return x.reshape({x.size(0), -1}).mean(1); }
+
+// The mean of each item's entries of `values` where `keep` (same shape) holds; 0 for none.
+at::Tensor KeptItemMean(const at::Tensor& values, const at::Tensor& keep) {
+  const at::Tensor kept = at::where(keep, values, at::zeros({}, values.options()));
+  return ItemSum(kept) / ItemSum(keep).clamp_min(1).to(values.scalar_type());
+}
+
+// `term` [B] where `present` [B] holds, else a zero connected to the graph (GraphZero's value).
+at::Tensor WhereItems(const at::Tensor& present, const at::Tensor& term) {
+  return at::where(present, term, at::zeros({}, term.options()));
+}
+
+// FilterByQuantile per item as the entries it keeps: of the finite values in [-100, 100]
+// (`values` [B,...], sanitised) where `mask` holds, those strictly below the item's nearest-rank
+// q quantile (k = round(q (n-1)) + 1, half to even as Python's round and at::round), where the
+// item has more than 1,000 values and more than 1,000 of them are below; else all of them.
+at::Tensor QuantileKeep(const at::Tensor& values, const at::Tensor& mask, double q) {
+  const int64_t b = values.size(0);
+  const at::Tensor flat = values.detach().reshape({b, -1});
+  const at::Tensor m = mask.reshape({b, -1});
+  const at::Tensor n = m.sum(1);
+  const at::Tensor k = at::round((n - 1).to(at::kDouble) * q).to(at::kLong) + 1;
+  const at::Tensor sorted =
+      std::get<0>(at::where(m, flat, at::full({}, INFINITY, flat.options())).sort(1));
+  const at::Tensor kth =
+      sorted.gather(1, (k - 1).clamp(0, flat.size(1) - 1).unsqueeze(1)).squeeze(1);
+  const at::Tensor below = m & (flat < kth.clamp_max(kHardMax).unsqueeze(1));
+  const at::Tensor filtered =
+      (n > kQuantileMinElements) & (below.sum(1) > kQuantileMinElements);
+  return at::where(filtered.unsqueeze(1), below, m).reshape(values.sizes());
+}
+
+// The per-item spatial term of `scales` sub-sampled scales (MultiScale): [B].
+at::Tensor MultiScalePerItem(const at::Tensor& prediction, const at::Tensor& target,
+                             const at::Tensor& mask, const at::Tensor& conf, int64_t b,
+                             const VggtRegressionLossOptions& options) {
+  const bool normal = options.gradient_loss == GradientLossType::kNormal ||
+                      options.gradient_loss == GradientLossType::kNormalConf;
+  const int scales = normal ? kNormalScales : kGradScales;
+  const bool sanitize = options.sanitize_spatial_term;
+  at::Tensor total;
+  for (int scale = 0; scale < scales; ++scale) {
+    const int64_t step = int64_t{1} << scale;
+    auto sub = [step](const at::Tensor& t) {
+      return t.slice(1, 0, t.size(1), step).slice(2, 0, t.size(2), step);
+    };
+    const at::Tensor p = sub(prediction), g = sub(target), m = sub(mask);
+    const at::Tensor cf = conf.defined() ? sub(conf) : at::Tensor();
+    at::Tensor term;
+    if (normal) {
+      // NormalLoss on every normal, the valid ones kept by the mask.
+      const auto [pred_normals, pred_valids] = PointMapToNormal(p, m, kNormalEps);
+      const auto [gt_normals, gt_valids] = PointMapToNormal(g, m, kNormalEps);
+      const at::Tensor valid = pred_valids & gt_valids;  // [4, B*S, h, w]
+      at::Tensor loss = FixInfNan(
+          1 - at::clamp((pred_normals * gt_normals).sum(-1), -1 + kNormalEps, 1 - kNormalEps));
+      if (cf.defined()) {
+        const at::Tensor c = cf.unsqueeze(0).expand({4, -1, -1, -1});
+        loss = kSpatialConfGamma * loss * c - kSpatialConfAlpha * at::log(c);
+        if (sanitize) loss = FixInfNan(loss, std::nullopt);
+      }
+      // [4, B*S, h, w] -> [B, 4, S*h*w]: the items first.
+      const auto by_item = [b](const at::Tensor& t) {
+        return t.reshape({4, b, -1}).transpose(0, 1);
+      };
+      const at::Tensor items_valid = by_item(valid);
+      term = WhereItems(ItemSum(items_valid) >= kMinValidNormals,
+                        KeptItemMean(by_item(loss), items_valid));
+    } else {
+      const auto [per_frame, valid_count] = GradientSums(p, g, m, cf, sanitize);
+      const at::Tensor divisor = valid_count.reshape({b, -1}).sum(1);
+      term = WhereItems(divisor > 0, per_frame.reshape({b, -1}).sum(1) /
+                                         divisor.clamp_min(1).to(per_frame.scalar_type()));
+    }
+    total = total.defined() ? total + term : term;
+  }
+  return total / scales;
+}
+
+// RegressionLosses per item: each term [B].
+RegressionTerms RegressionPerItem(const at::Tensor& pred, const at::Tensor& conf,
+                                  const at::Tensor& gt_raw, const at::Tensor& mask,
+                                  const VggtRegressionLossOptions& options) {
+  const int64_t b = pred.size(0), s = pred.size(1), h = pred.size(2), w = pred.size(3);
+  const int64_t c = pred.size(4);
+  const at::Tensor gt = FixInfNan(gt_raw);
+  const std::vector<int64_t> last_dim{-1};
+  const at::Tensor loss_reg =
+      FixInfNan(at::linalg_vector_norm(gt - pred, 2, at::IntArrayRef(last_dim)));
+  const at::Tensor loss_conf =
+      FixInfNan(options.gamma * loss_reg * conf - options.alpha * at::log(conf));
+  // Both are finite within [-100, 100]: FilterByQuantile's clamp and reduce's FixInfNan are the
+  // identity on them.
+  auto reduce = [&](const at::Tensor& values) {
+    const at::Tensor keep =
+        options.valid_range > 0 ? QuantileKeep(values, mask, options.valid_range) : mask;
+    return KeptItemMean(values, keep);
+  };
+  RegressionTerms terms;
+  terms.conf = reduce(loss_conf);
+  terms.reg = reduce(loss_reg);
+  if (options.gradient_loss == GradientLossType::kNone) {
+    terms.grad = at::zeros({b}, pred.options()) + GraphZero(pred);
+  } else {
+    terms.grad = MultiScalePerItem(
+        pred.reshape({b * s, h, w, c}), gt.reshape({b * s, h, w, c}), mask.reshape({b * s, h, w}),
+        UsesConf(options.gradient_loss) ? conf.reshape({b * s, h, w}) : at::Tensor(), b, options);
+  }
+  const at::Tensor enough = ItemSum(mask) >= kMinBatchPixels;
+  terms.conf = WhereItems(enough, terms.conf);
+  terms.reg = WhereItems(enough, terms.reg);
+  terms.grad = WhereItems(enough, terms.grad);
+  return terms;
+}
+
+// CameraLosses per item: each key [B].
+LossMap CameraPerItem(const VggtPredictions& predictions, const at::Tensor& gt_encoding,
+                      const VggtCameraLossOptions& options, const at::Tensor& mask) {
+  const at::Tensor valid = mask.select(1, 0).sum({-1, -2}) > kMinFirstFramePixels;
+  return CameraKeys(predictions, options, [&](int64_t k) {
+    std::vector<at::Tensor> terms =
+        CameraErrors(predictions.pose_enc_list[k], gt_encoding, options.loss_type);
+    for (at::Tensor& t : terms) t = WhereItems(valid, ItemMean(t));
+    return terms;
+  });
+}
+
+// Item `i` of every prediction and of the batch (the official path's input for one item).
+VggtPredictions ItemOf(const VggtPredictions& p, int64_t i) {
+  auto one = [i](const at::Tensor& t) { return t.defined() ? t.narrow(0, i, 1) : t; };
+  VggtPredictions out;
+  for (const at::Tensor& pose : p.pose_enc_list) out.pose_enc_list.push_back(one(pose));
+  out.depth = one(p.depth);
+  out.depth_conf = one(p.depth_conf);
+  out.world_points = one(p.world_points);
+  out.world_points_conf = one(p.world_points_conf);
+  return out;
+}
+VggtBatch ItemOf(const VggtBatch& batch, int64_t i) {
+  auto one = [i](const at::Tensor& t) { return t.defined() ? t.narrow(0, i, 1) : t; };
+  return {one(batch.extrinsics), one(batch.intrinsics),   one(batch.depths),
+          one(batch.world_points), one(batch.point_masks), one(batch.images),
+          one(batch.cam_points)};
+}
+
+}  // namespace
+
+Result<std::map<std::string, at::Tensor>> ComputeVggtLosses(const VggtPredictions& predictions,
+                                                            const VggtBatch& batch,
+                                                            const VggtLossOptions& options) {
+  ASSIGN_OR_RETURN(const Inputs in, CheckInputs(predictions, batch, options));
+  LossMap losses;
+  if (options.camera.enabled) {
+    losses.merge(CameraLosses(predictions, in.gt_encoding, options.camera, in.mask));
+  }
+  if (options.depth.enabled) {
+    losses.merge(RegressionLosses(predictions.depth, predictions.depth_conf, in.gt_depth, in.mask,
+                                  options.depth, "depth"));
+  }
+  if (options.point.enabled) {
+    losses.merge(RegressionLosses(predictions.world_points, predictions.world_points_conf,
+                                  in.gt_points, in.mask, options.point, "point"));
+  }
+  losses["objective"] = Objective(losses, options);
   return losses;
+}
+
+Result<std::vector<std::map<std::string, at::Tensor>>> ComputeVggtLossesPerItem(
+    const VggtPredictions& predictions, const VggtBatch& batch, const VggtLossOptions& options) {
+  ASSIGN_OR_RETURN(const Inputs in, CheckInputs(predictions, batch, options));
+  std::vector<LossMap> out(static_cast<size_t>(in.b));
+  if (in.s * in.h * in.w > kQuantileMaxElements) {
+    // The official code subsamples such an item at random: one at a time, as it does.
+    for (int64_t i = 0; i < in.b; ++i) {
+      ASSIGN_OR_RETURN(out[i], ComputeVggtLosses(ItemOf(predictions, i), ItemOf(batch, i), options));
+    }
+    return out;
+  }
+  LossMap losses;  // each [B]
+  if (options.camera.enabled) {
+    losses.merge(CameraPerItem(predictions, in.gt_encoding, options.camera, in.mask));
+  }
+  if (options.depth.enabled) {
+    losses.merge(RegressionKeys(RegressionPerItem(predictions.depth, predictions.depth_conf,
+                                                  in.gt_depth, in.mask, options.depth),
+                                options.depth, "depth"));
+  }
+  if (options.point.enabled) {
+    losses.merge(RegressionKeys(RegressionPerItem(predictions.world_points,
+                                                  predictions.world_points_conf, in.gt_points,
+                                                  in.mask, options.point),
+                                options.point, "point"));
+  }
+  losses["objective"] = Objective(losses, options);
+  for (int64_t i = 0; i < in.b; ++i) {
+    for (const auto& [key, t] : losses) out[i][key] = t.select(0, i);
+  }
+  return out;
 }
 
 }  // namespace colon3r::training

@@ -127,8 +127,9 @@ Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& model,
 
 // L_src of several labeled windows of one shape through one forward of batch B = windows.size():
 // each window's own loss dictionary, the losses of its slice of the batch (SourceLoss's values to
-// float rounding; one window: SourceLoss's exactly). InvalidArgument naming the window when the
-// shapes differ.
+// float rounding; one window: SourceLoss's exactly), all computed in one pass without a device
+// read (training::ComputeVggtLossesPerItem). InvalidArgument naming the window when the shapes
+// differ or its ground truth is incomplete.
 Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
     model::Vggt& model, const std::vector<const data::WindowTensors*>& windows,
     const at::Device& device, bool normalize, const model::VggtForwardOptions& forward = {});

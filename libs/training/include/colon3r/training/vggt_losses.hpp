@@ -143,4 +143,19 @@ Result<std::map<std::string, at::Tensor>> ComputeVggtLosses(const VggtPrediction
                                                             const VggtBatch& batch,
                                                             const VggtLossOptions& options = {});
 
+// The loss dictionary of each batch item alone: element b equals ComputeVggtLosses of item b's
+// slices (predictions [b:b+1], batch [b:b+1]) to float rounding, with the same keys, degenerate
+// cases and gradients, computed for all items at once and without reading the device (every
+// data-dependent choice of the official code: the batch's pixel count, the nearest-rank quantile
+// and its fallback, the scales and normals without valid pixels, the camera's valid items, is
+// made on the device by masks instead of boolean indexing). Several source windows of one shape
+// through one forward (the batched source pass) thus pay one loss computation and no sync,
+// instead of one each with ~25 device reads. Items of more than 10^8 pixels (the official
+// subsampling) are computed one at a time by ComputeVggtLosses. Errors as ComputeVggtLosses.
+// NaN / Inf predictions give the official values; their gradients are only defined where the
+// official ones are finite (a NaN at a pixel outside the mask may reach the gradient here).
+Result<std::vector<std::map<std::string, at::Tensor>>> ComputeVggtLossesPerItem(
+    const VggtPredictions& predictions, const VggtBatch& batch,
+    const VggtLossOptions& options = {});
+
 }  // namespace colon3r::training
