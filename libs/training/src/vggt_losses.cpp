@@ -744,7 +744,8 @@ Result<std::vector<std::map<std::string, at::Tensor>>> ComputeVggtLossesPerItem(
   if (in.s * in.h * in.w > kQuantileMaxElements) {
     // The official code subsamples such an item at random: one at a time, as it does.
     for (int64_t i = 0; i < in.b; ++i) {
-      ASSIGN_OR_RETURN(out[i], ComputeVggtLosses(ItemOf(predictions, i), ItemOf(batch, i), options));
+      ASSIGN_OR_RETURN(out[i],
+                       ComputeVggtLosses(ItemOf(predictions, i), ItemOf(batch, i), options));
     }
     return out;
   }
