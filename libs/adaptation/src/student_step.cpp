@@ -156,7 +156,7 @@ at::Tensor GroupSquares(const std::vector<std::pair<model::ParameterGroup, at::T
   if (grads.empty()) return at::zeros({4}, at::kDouble);
   const at::Tensor sq = SquaredNorms(grads);
   const at::Tensor index = at::tensor(slots, at::kLong).to(sq.device());
-  return at::zeros({4}, sq.options()).index_add_(0, index, sq).cpu();
+  return at::zeros({4}, sq.options()).index_add_(0, index, sq);
 }
 
 // Copies of a list in its own dtype (one multi-tensor operator): the gradients or weights to
@@ -166,9 +166,24 @@ std::vector<at::Tensor> CopiesOf(at::TensorList tensors) {
   return at::_foreach_mul(tensors, 1.0);
 }
 
-GradientNorms NormsOf(const at::Tensor& squares) {
+GradientNorms NormsOf(const at::Tensor& device_squares) {
+  const at::Tensor squares = device_squares.cpu();
   const double* v = squares.data_ptr<double>();
   return {std::sqrt(v[0]), std::sqrt(v[1]), std::sqrt(v[2]), std::sqrt(v[3])};
+}
+
+// The norms of GroupSquares' [4] squares into `norms` at the reads' Read().
+void NormsLater(DeferredReads& reads, GradientNorms* norms, const at::Tensor& squares) {
+  reads.Sqrts({&norms->lora, &norms->camera, &norms->depth, &norms->point}, squares);
+}
+
+// *dest = t at Read(); 0 now for an undefined `t` (Item's convention).
+void SetLater(DeferredReads& reads, double* dest, const at::Tensor& t) {
+  if (t.defined()) {
+    reads.Set(dest, t);
+  } else {
+    *dest = 0;
+  }
 }
 
 }  // namespace
@@ -222,6 +237,19 @@ Result<std::unique_ptr<StudentTrainer>> StudentTrainer::Create(const AdaptationR
 }
 
 Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
+  GateStats s;
+  reads_.Clear();
+  const Status done = StepInto(in, s);
+  if (!done.ok()) {
+    reads_.Clear();
+    return done;
+  }
+  reads_.Read();
+  s.loss += s.l_src;  // L_src + L_tgt (the target part added into s.loss by the reads)
+  return s;
+}
+
+Status StudentTrainer::StepInto(const StudentInputs& in, GateStats& s) {
   const int64_t k = in.update;
   const int64_t ms = static_cast<int64_t>(in.source.size());
   if (ms != run_.source_microbatches || in.source_indices.size() != in.source.size()) {
@@ -229,7 +257,6 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
                                 " source windows, expected adaptation.source_microbatches = " +
                                 std::to_string(run_.source_microbatches));
   }
-  GateStats s;
   s.update = k;
   s.lr = run_.LearningRate(k);
   s.lambda_t = run_.LambdaT(k);
@@ -243,9 +270,8 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
   }
   RETURN_IF_ERROR(AccumulateSourceTerms(owned, ms, s));
   if (shared) RETURN_IF_ERROR(SumSourceOverRanks(s));
-  s.loss = s.l_src;
   s.gradients.measured = true;
-  s.gradients.source = NormsOf(GroupSquares(grouped_));
+  NormsLater(reads_, &s.gradients.source, GroupSquares(grouped_));
   if (run_.traits.target && shared && !dp_->OwnsTarget()) {
     // The target microbatch is rank 0's: take its gradient (this rank adds zeros), then step.
     ASSIGN_OR_RETURN(std::vector<at::Tensor> target, ShareTargetGradient(nullptr));
@@ -255,13 +281,13 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
     return TargetTermsAndStep(in, s);
   }
   StepAndMeasureLora(s);
-  return s;
+  return OkStatus();
 }
 
 // The target part of an update: the teacher's map of in.target against the student's depth, the
 // cross-view and anchor losses into the target branch's gradients, the step, and the gate's
 // Delta_scale on the same window after it.
-Result<GateStats> StudentTrainer::TargetTermsAndStep(const StudentInputs& in, GateStats& s) {
+Status StudentTrainer::TargetTermsAndStep(const StudentInputs& in, GateStats& s) {
   const ReliabilityMap& map = *in.reliability;
   s.target = true;
   s.target_window = in.target_index;
@@ -272,7 +298,7 @@ Result<GateStats> StudentTrainer::TargetTermsAndStep(const StudentInputs& in, Ga
   ASSIGN_OR_RETURN(Prediction sp, Predict(forward_, tw, run_.device));
   ASSIGN_OR_RETURN(const TargetWeights weights,
                    WeightsOfMap(map, sp.depth.detach(), run_.traits, run_.reliability));
-  s.s_k = weights.w.mean().item<double>();
+  reads_.Set(&s.s_k, weights.w.mean());
   geometry::CrossViewTransfer transfer;
   transfer.pairs = weights.teacher.pairs;
   transfer.pixels = weights.teacher.pixels;
@@ -293,9 +319,9 @@ Result<GateStats> StudentTrainer::TargetTermsAndStep(const StudentInputs& in, Ga
     // The target part = total - source: the source gradients copied first (one operator).
     const std::vector<at::Tensor> source_grads = GradCopies();
     RETURN_IF_ERROR(model::AccumulateGradients(l_tgt, target_branch_));
-    s.gradients.target = NormsOf(GroupSquares(grouped_, &source_grads));
+    NormsLater(reads_, &s.gradients.target, GroupSquares(grouped_, &source_grads));
   }
-  s.loss += Item(l_tgt);
+  reads_.Add(&s.loss, l_tgt);
   StepAndMeasureLora(s);
   s.delta_scale = std::numeric_limits<double>::quiet_NaN();
   if (s.update > run_.gate.hold_updates) {
@@ -303,12 +329,12 @@ Result<GateStats> StudentTrainer::TargetTermsAndStep(const StudentInputs& in, Ga
     ASSIGN_OR_RETURN(Prediction post, Predict(forward_, tw, run_.device));
     ASSIGN_OR_RETURN(s.delta_scale, training::ScaleDrift(post.depth, ref_depth, {}));
   }
-  s.l_cv = Item(cv.loss);
-  s.l_anc = Item(l_anc);
+  SetLater(reads_, &s.l_cv, cv.loss);
+  SetLater(reads_, &s.l_anc, l_anc);
   s.w_seq = weights.combined.w_seq;
   s.rho_n = weights.combined.rho_n;
   s.w_seq_reason = weights.combined.reason;
-  return s;
+  return OkStatus();
 }
 
 Status StudentTrainer::CheckTargetInputs(const StudentInputs& in) const {
@@ -329,6 +355,7 @@ Status StudentTrainer::CheckTargetInputs(const StudentInputs& in) const {
 
 Status StudentTrainer::SumSourceOverRanks(GateStats& s) {
   // The source gradient and loss of the whole update: the sum of every rank's microbatches.
+  reads_.Read();  // this rank's s.l_src
   std::vector<at::Tensor> parts = DefinedGrads();
   parts.push_back(at::full({1}, s.l_src, at::TensorOptions().dtype(at::kDouble)));
   RETURN_IF_ERROR(dp_->AllReduceSum(parts));
@@ -385,7 +412,7 @@ Status StudentTrainer::AccumulateSourceTerms(const std::vector<const data::Windo
       const at::Tensor o = l.at("objective") / static_cast<double>(ms);
       objective = objective.defined() ? objective + o : o;
     }
-    s.l_src += Item(objective);
+    reads_.Add(&s.l_src, objective);
     RETURN_IF_ERROR(model::AccumulateGradients(objective, source_branch_));
   }
   return OkStatus();
@@ -432,8 +459,7 @@ void StudentTrainer::StepAndMeasureLora(GateStats& s) {
   if (!lora_.empty()) {
     // p_after - p_before in float32 is exact wherever the step is below p (Sterbenz) and where
     // p_before is 0 (lora_B's start); float64 from the norms on.
-    s.gradients.lora_step =
-        std::sqrt(SquaredNorms(at::_foreach_sub(lora_, before)).sum().item<double>());
+    reads_.Sqrt(&s.gradients.lora_step, SquaredNorms(at::_foreach_sub(lora_, before)).sum());
   }
   if (adapter_groups_.empty()) return;
   // || scale * B A ||_F^2 = scale^2 * sum((B^T B) o (A A^T)): two rank x rank Gram matrices per
@@ -446,7 +472,7 @@ void StudentTrainer::StepAndMeasureLora(GateStats& s) {
     delta_sq = delta_sq.defined() ? delta_sq + sq : sq;
   }
   const double scale = run_.lora.alpha / static_cast<double>(run_.lora.rank);
-  s.gradients.lora_delta = std::abs(scale) * std::sqrt(delta_sq.item<double>());
+  reads_.Sqrt(&s.gradients.lora_delta, delta_sq, std::abs(scale));
 }
 
 std::vector<std::pair<std::string, at::Tensor>> StudentTrainer::StateTensors() const {

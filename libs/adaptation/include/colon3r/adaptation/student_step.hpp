@@ -26,6 +26,7 @@
 #include "colon3r/model/parameter_groups.hpp"
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/model/vggt_training_graph.hpp"
+#include "colon3r/tensor/deferred_reads.hpp"
 #include "colon3r/training/adamw.hpp"
 
 namespace colon3r::adaptation {
@@ -101,8 +102,10 @@ class StudentTrainer {
   Status SumSourceOverRanks(GateStats& s);
   // InvalidArgument unless `in` has a target window and the teacher map of that window and update.
   Status CheckTargetInputs(const StudentInputs& in) const;
+  // Step's work: fills `s`, its device-side statistics left in reads_ (Step reads them once).
+  Status StepInto(const StudentInputs& in, GateStats& s);
   // The target terms of `in` (checked), the step and the gate's Delta_scale; completes `s`.
-  Result<GateStats> TargetTermsAndStep(const StudentInputs& in, GateStats& s);
+  Status TargetTermsAndStep(const StudentInputs& in, GateStats& s);
   // The student's forward of images [B,S,3,H,W]: Vggt::Forward, or with run.cuda_graph_training
   // a replay of the CUDA graphs of that shape (captured at its first use; model::
   // VggtTrainingGraph).
@@ -133,6 +136,9 @@ class StudentTrainer {
   std::unique_ptr<ReferenceCache> reference_;
   ModelForward forward_;  // StudentForward, for Predict / SourceLossesBatched
   std::map<std::vector<int64_t>, std::unique_ptr<model::VggtTrainingGraph>> graphs_;
+  // The update's statistics (losses, gradient norms, S_k, LoRA's change), read to the host in
+  // one device read at the end of Step instead of one each along the way.
+  DeferredReads reads_;
 };
 
 }  // namespace colon3r::adaptation

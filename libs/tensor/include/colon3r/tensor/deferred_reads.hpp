@@ -1,0 +1,54 @@
+#pragma once
+// Scalars that a stretch of GPU work reports (losses, norms, means), read to the host together at
+// its end: one device read instead of one per value. Each read of device memory waits for every
+// kernel queued before it, so a statistic read in the middle of an update stalls the host until
+// the GPU has caught up, and the host's next dispatches no longer overlap the GPU's work.
+//
+//   DeferredReads reads;
+//   reads.Set(&stats.loss, loss);                     // 0-dim tensors, on any device
+//   reads.Sqrts({&n.a, &n.b}, squares);               // [2]: n.a = sqrt(squares[0]), ...
+//   ...                                               // more work, no sync
+//   reads.Read();                                     // one copy to the host; writes the values
+//
+// The destinations must outlive Read(); each value is the tensor's at the time it was added (a
+// copy is queued then: a later in-place change is not seen). Not thread-safe.
+#include <ATen/ATen.h>
+
+#include <cstddef>
+#include <vector>
+
+namespace colon3r {
+
+class DeferredReads {
+ public:
+  // *dest = t, *dest += t, *dest = factor * sqrt(t) for a 0-dim (or one-element) `t`; a tensor of
+  // another size throws c10::Error (a programming error, as at::Tensor::item's).
+  void Set(double* dest, const at::Tensor& t) { Push(Kind::kSet, dest, 1.0, t); }
+  void Add(double* dest, const at::Tensor& t) { Push(Kind::kAdd, dest, 1.0, t); }
+  void Sqrt(double* dest, const at::Tensor& t, double factor = 1.0) {
+    Push(Kind::kSqrt, dest, factor, t);
+  }
+  // *dests[i] = sqrt(t[i]) for `t` of dests.size() elements.
+  void Sqrts(const std::vector<double*>& dests, const at::Tensor& t);
+
+  // Copies every value to the host at once (float64; one read per device that holds values) and
+  // writes the destinations, in the order they were added; then empty. Nothing pending: no
+  // device access.
+  void Read();
+  void Clear() { entries_.clear(), values_.clear(); }
+  size_t size() const { return entries_.size(); }
+
+ private:
+  enum class Kind { kSet, kAdd, kSqrt };
+  struct Entry {
+    Kind kind;
+    double* dest;
+    double factor;
+  };
+  void Push(Kind kind, double* dest, double factor, const at::Tensor& t);
+
+  std::vector<Entry> entries_;
+  std::vector<at::Tensor> values_;  // one element each, float64, on its tensor's device
+};
+
+}  // namespace colon3r
