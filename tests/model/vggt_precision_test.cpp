@@ -151,6 +151,14 @@ TEST_P(CudaPrecision, Bf16PathsStayWithinTheOfficialAutocastError) {
   EXPECT_EQ(back.code(), StatusCode::kFailedPrecondition);
 }
 
+// A graph's replay against the eager forward of the same inputs and weights: the same kernels,
+// 1e-5 relative.
+void ExpectReplayEqualsEager(const VggtOutput& replayed, const VggtOutput& eager) {
+  EXPECT_LE(MaxRelativeError(replayed.depth, eager.depth), 1e-5);
+  EXPECT_LE(MaxRelativeError(replayed.world_points, eager.world_points), 1e-5);
+  EXPECT_LE(MaxRelativeError(replayed.pose_enc, eager.pose_enc), 1e-5);
+}
+
 TEST_P(CudaPrecision, GraphReplayEqualsEagerAndFollowsNewInputs) {
   c10::NoGradGuard no_grad;
   VggtForwardOptions options;
@@ -163,9 +171,7 @@ TEST_P(CudaPrecision, GraphReplayEqualsEagerAndFollowsNewInputs) {
     ASSERT_TRUE(eager.ok());
     auto replayed = (*graph)->Run(images);
     ASSERT_TRUE(replayed.ok()) << replayed.status().message();
-    EXPECT_LE(MaxRelativeError(replayed->depth, eager->depth), 1e-5);
-    EXPECT_LE(MaxRelativeError(replayed->world_points, eager->world_points), 1e-5);
-    EXPECT_LE(MaxRelativeError(replayed->pose_enc, eager->pose_enc), 1e-5);
+    ExpectReplayEqualsEager(*replayed, *eager);
   }
   const auto wrong = (*graph)->Run(Images(frames_ + 1, frames_ + 1));
   EXPECT_EQ(wrong.status().code(), StatusCode::kInvalidArgument);
@@ -200,9 +206,7 @@ TEST_P(CudaPrecision, GraphOfAFrozenModelUnderAutocastEqualsEagerAndSeesWeightsC
     ASSERT_TRUE(eager.ok());
     auto replayed = (*graph)->Run(images);
     ASSERT_TRUE(replayed.ok()) << replayed.status().message();
-    EXPECT_LE(MaxRelativeError(replayed->depth, eager->depth), 1e-5);
-    EXPECT_LE(MaxRelativeError(replayed->world_points, eager->world_points), 1e-5);
-    EXPECT_LE(MaxRelativeError(replayed->pose_enc, eager->pose_enc), 1e-5);
+    ExpectReplayEqualsEager(*replayed, *eager);
     if (round == 0) before = replayed->depth.clone();
   }
   // The replay read the changed weights: the depth moved (same images).

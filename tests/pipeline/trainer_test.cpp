@@ -20,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include "colon3r/adaptation/run.hpp"
 #include "colon3r/core/safetensors.hpp"
 #include "colon3r/data/simulator.hpp"
 #include "colon3r/data/windows.hpp"
@@ -568,12 +569,7 @@ class GradientRoutingTest : public ::testing::Test {
 
   Result<at::Tensor> SourceLoss() {
     ASSIGN_OR_RETURN(model::VggtOutput out, model_->Forward(images_));
-    training::VggtPredictions pred;
-    pred.pose_enc_list = out.pose_enc_list;
-    pred.depth = out.depth;
-    pred.depth_conf = out.depth_conf;
-    pred.world_points = out.world_points;
-    pred.world_points_conf = out.world_points_conf;
+    training::VggtPredictions pred = adaptation::PredictionsOf(out);
     // Ground truth consistent with the teacher geometry (R = I, so X_world = X_cam - t).
     const at::Tensor u = at::arange(kW, at::kFloat).view({1, 1, kW}).expand({kS, kH, kW});
     const at::Tensor v = at::arange(kH, at::kFloat).view({1, kH, 1}).expand({kS, kH, kW});

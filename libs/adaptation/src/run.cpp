@@ -267,6 +267,16 @@ ModelForward FrozenForward(std::shared_ptr<model::Vggt> model, const AdaptationR
   };
 }
 
+training::VggtPredictions PredictionsOf(const model::VggtOutput& out) {
+  training::VggtPredictions pred;
+  pred.pose_enc_list = out.pose_enc_list;
+  pred.depth = out.depth;
+  pred.depth_conf = out.depth_conf;
+  pred.world_points = out.world_points;
+  pred.world_points_conf = out.world_points_conf;
+  return pred;
+}
+
 namespace {
 
 training::VggtBatch BatchOf(const data::WindowTensors& w, const at::Device& device) {
@@ -289,13 +299,13 @@ Result<std::map<std::string, at::Tensor>> LossesOfSlice(const model::VggtOutput&
                                                         int64_t first,
                                                         const data::WindowTensors& w,
                                                         const at::Device& device, bool normalize) {
-  const auto slice = [&](const at::Tensor& t) { return t.narrow(0, first, 1); };
-  training::VggtPredictions pred;
-  for (const at::Tensor& pose : out.pose_enc_list) pred.pose_enc_list.push_back(slice(pose));
-  pred.depth = slice(out.depth);
-  pred.depth_conf = slice(out.depth_conf);
-  pred.world_points = slice(out.world_points);
-  pred.world_points_conf = slice(out.world_points_conf);
+  training::VggtPredictions pred = PredictionsOf(out);
+  const auto slice = [&](at::Tensor& t) { t = t.narrow(0, first, 1); };
+  for (at::Tensor& pose : pred.pose_enc_list) slice(pose);
+  slice(pred.depth);
+  slice(pred.depth_conf);
+  slice(pred.world_points);
+  slice(pred.world_points_conf);
   training::VggtBatch batch = BatchOf(w, device);
   if (normalize) {
     ASSIGN_OR_RETURN(training::VggtNormalizedBatch n, training::NormalizeVggtBatch(batch));
@@ -392,13 +402,7 @@ Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
   batch.world_points = cat(&training::VggtBatch::world_points);
   batch.point_masks = cat(&training::VggtBatch::point_masks);
   batch.images = cat(&training::VggtBatch::images);
-  training::VggtPredictions pred;
-  pred.pose_enc_list = out.pose_enc_list;
-  pred.depth = out.depth;
-  pred.depth_conf = out.depth_conf;
-  pred.world_points = out.world_points;
-  pred.world_points_conf = out.world_points_conf;
-  return training::ComputeVggtLossesPerItem(pred, batch);
+  return training::ComputeVggtLossesPerItem(PredictionsOf(out), batch);
 }
 
 Result<model::VggtForwardOptions> TrainingForwardOptions(const config::Colon3rConfig& config,

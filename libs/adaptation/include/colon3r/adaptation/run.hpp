@@ -119,6 +119,9 @@ Result<Prediction> Predict(const ModelForward& forward, const data::WindowTensor
 // own memory, overwritten by the next call of the same shape.
 ModelForward FrozenForward(std::shared_ptr<model::Vggt> model, const AdaptationRun& run);
 
+// The outputs the VGGT losses read (shared tensors, no copy).
+training::VggtPredictions PredictionsOf(const model::VggtOutput& out);
+
 // L_src of one labeled window: the VGGT objective (metric GT unless normalize_scale).
 Result<std::map<std::string, at::Tensor>> SourceLoss(model::Vggt& model,
                                                      const data::WindowTensors& window,
