@@ -301,8 +301,14 @@ TEST(AnchorLoss, UsesOnlyValidPixelsAndSkipsEmptyFrames) {
   student.narrow(2, 0, 3).mul_(5.0);
   valid[2].fill_(false);  // frame 2 has no valid pixel: left out
   student[2].fill_(kNaN);
-  ASSERT_OK_AND_ASSIGN(const at::Tensor loss, ComputeAnchorLoss(student, reference, valid));
+  const at::Tensor leaf = student.detach().requires_grad_(true);
+  ASSERT_OK_AND_ASSIGN(const at::Tensor loss, ComputeAnchorLoss(leaf, reference, valid));
   EXPECT_NEAR(loss.item<double>(), std::log(2.0), 1e-15);
+  // The empty frame's NaN reaches neither the loss nor the gradient.
+  loss.backward();
+  EXPECT_TRUE(at::isfinite(leaf.grad()).all().item<bool>());
+  EXPECT_EQ(leaf.grad()[2].abs().max().item<double>(), 0.0);
+  EXPECT_GT(leaf.grad()[0].abs().max().item<double>(), 0.0);
 }
 
 TEST(AnchorLoss, WithoutAnyValidPixelIsAConnectedZero) {

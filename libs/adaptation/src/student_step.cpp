@@ -327,7 +327,9 @@ Status StudentTrainer::TargetTermsAndStep(const StudentInputs& in, GateStats& s)
   if (s.update > run_.gate.hold_updates) {
     c10::NoGradGuard no_grad;
     ASSIGN_OR_RETURN(Prediction post, Predict(forward_, tw, run_.device));
-    ASSIGN_OR_RETURN(s.delta_scale, training::ScaleDrift(post.depth, ref_depth, {}));
+    ASSIGN_OR_RETURN(const at::Tensor drift,
+                     training::ScaleDriftOnDevice(post.depth, ref_depth, {}));
+    reads_.Set(&s.delta_scale, drift);
   }
   SetLater(reads_, &s.l_cv, cv.loss);
   SetLater(reads_, &s.l_anc, l_anc);

@@ -182,26 +182,39 @@ Result<at::Tensor> ComputeAnchorLoss(const at::Tensor& student_depth,
   const at::Tensor pixels = CommonPixels(student_depth, reference, valid);
   const at::Tensor med_student = FrameMedians(student_depth, pixels);
   const at::Tensor med_reference = FrameMedians(reference, pixels);
-  // Both medians are NaN exactly for frames without a common pixel; those are left out before
-  // any arithmetic so that no NaN enters the backward pass.
+  // Both medians are NaN exactly for frames without a common pixel; those are replaced by 1
+  // before any arithmetic, so that no NaN enters the backward pass, and left out of the mean
+  // (no frame left: a zero connected to the graph). Masks, not masked_select: no device read.
   const at::Tensor keep = at::isfinite(med_student) & at::isfinite(med_reference);
-  const at::Tensor kept_student = med_student.masked_select(keep);
-  if (kept_student.numel() == 0) return ConnectedZero(student_depth);
-  const at::Tensor kept_reference = med_reference.masked_select(keep);
-  return (at::log(kept_student) - at::log(kept_reference)).abs().mean();
+  const at::Tensor one = at::ones({}, med_student.options().requires_grad(false));
+  const at::Tensor terms =
+      (at::log(at::where(keep, med_student, one)) - at::log(at::where(keep, med_reference, one)))
+          .abs();
+  const at::Tensor kept = keep.sum().clamp_min(1).to(terms.scalar_type());
+  return at::where(keep, terms, at::zeros({}, terms.options().requires_grad(false))).sum() / kept;
 }
 
 Result<double> ScaleDrift(const at::Tensor& student_depth_post, const at::Tensor& reference_depth,
                           const at::Tensor& valid) {
+  ASSIGN_OR_RETURN(const at::Tensor drift,
+                   ScaleDriftOnDevice(student_depth_post, reference_depth, valid));
+  return drift.item<double>();
+}
+
+Result<at::Tensor> ScaleDriftOnDevice(const at::Tensor& student_depth_post,
+                                      const at::Tensor& reference_depth, const at::Tensor& valid) {
   RETURN_IF_ERROR(
       CheckDepthAndReference(student_depth_post, "student_depth_post", reference_depth, valid));
   c10::NoGradGuard no_grad;
   const at::Tensor student = student_depth_post.detach();
   const at::Tensor reference = reference_depth.detach().to(student.options());
   const at::Tensor pixels = CommonPixels(student, reference, valid);
-  if (student.size(0) == 0) return std::numeric_limits<double>::quiet_NaN();
+  if (student.size(0) == 0) {
+    return at::full({}, std::numeric_limits<double>::quiet_NaN(),
+                    at::TensorOptions(at::kDouble).device(student.device()));
+  }
   const at::Tensor ratio = FrameMedians(student, pixels) / FrameMedians(reference, pixels);
-  return (ratio - 1.0).abs().mean().to(at::kDouble).item<double>();
+  return (ratio - 1.0).abs().mean().to(at::kDouble);
 }
 
 }  // namespace colon3r::training

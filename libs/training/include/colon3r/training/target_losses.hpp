@@ -78,5 +78,9 @@ Result<at::Tensor> ComputeAnchorLoss(const at::Tensor& student_depth,
 // rejects: the student cannot be shown to keep its scale). Errors as for ComputeAnchorLoss.
 Result<double> ScaleDrift(const at::Tensor& student_depth_post, const at::Tensor& reference_depth,
                           const at::Tensor& valid);
+// The same as a 0-dim float64 tensor on the depth's device, without reading it (the student
+// step reads it with its other statistics).
+Result<at::Tensor> ScaleDriftOnDevice(const at::Tensor& student_depth_post,
+                                      const at::Tensor& reference_depth, const at::Tensor& valid);
 
 }  // namespace colon3r::training
