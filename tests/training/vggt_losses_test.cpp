@@ -534,25 +534,6 @@ PerItemCase FiveItems(const FixtureCase& c) {
   return out;
 }
 
-// Item i of every prediction (detached) and of the batch: the official path's input.
-std::pair<VggtPredictions, VggtBatch> Item(const PerItemCase& c, int64_t i) {
-  auto one = [i](const at::Tensor& t) { return t.narrow(0, i, 1); };
-  VggtPredictions p;
-  for (const at::Tensor& pose : c.predictions.pose_enc_list) p.pose_enc_list.push_back(one(pose));
-  p.depth = one(c.predictions.depth);
-  p.depth_conf = one(c.predictions.depth_conf);
-  p.world_points = one(c.predictions.world_points);
-  p.world_points_conf = one(c.predictions.world_points_conf);
-  VggtBatch b;
-  b.extrinsics = one(c.batch.extrinsics);
-  b.intrinsics = one(c.batch.intrinsics);
-  b.depths = one(c.batch.depths);
-  b.world_points = one(c.batch.world_points);
-  b.point_masks = one(c.batch.point_masks);
-  b.images = one(c.batch.images);
-  return {p, b};
-}
-
 std::vector<at::Tensor> Leaves(const VggtPredictions& p) {
   std::vector<at::Tensor> out = p.pose_enc_list;
   out.insert(out.end(), {p.depth, p.depth_conf, p.world_points, p.world_points_conf});
@@ -587,8 +568,8 @@ TEST(VggtLossesPerItem, EveryItemEqualsTheOfficialLossesOfThatItemAlone) {
     std::vector<at::Tensor> reference_grads;
     for (int64_t i = 0; i < 5; ++i) {
       SCOPED_TRACE("item " + std::to_string(i));
-      auto [pred, batch] = Item(c, i);
-      const VggtPredictions alone = RequiringGrad(pred);
+      const VggtBatch batch = ItemOf(c.batch, i);
+      const VggtPredictions alone = RequiringGrad(ItemOf(c.predictions, i));
       ASSERT_OK_AND_ASSIGN(const auto official, ComputeVggtLosses(alone, batch, options));
       ASSERT_EQ(per_item[i].size(), official.size());
       for (const auto& [key, want] : official) {

@@ -290,6 +290,15 @@ training::VggtBatch BatchOf(const data::WindowTensors& w, const at::Device& devi
   return b;
 }
 
+// BatchOf, normalised (NormalizeVggtBatch) when `normalize`.
+Result<training::VggtBatch> TargetsOf(const data::WindowTensors& w, const at::Device& device,
+                                      bool normalize) {
+  training::VggtBatch batch = BatchOf(w, device);
+  if (!normalize) return batch;
+  ASSIGN_OR_RETURN(training::VggtNormalizedBatch n, training::NormalizeVggtBatch(batch));
+  return n.batch;
+}
+
 }  // namespace
 
 namespace {
@@ -299,19 +308,39 @@ Result<std::map<std::string, at::Tensor>> LossesOfSlice(const model::VggtOutput&
                                                         int64_t first,
                                                         const data::WindowTensors& w,
                                                         const at::Device& device, bool normalize) {
-  training::VggtPredictions pred = PredictionsOf(out);
-  const auto slice = [&](at::Tensor& t) { t = t.narrow(0, first, 1); };
-  for (at::Tensor& pose : pred.pose_enc_list) slice(pose);
-  slice(pred.depth);
-  slice(pred.depth_conf);
-  slice(pred.world_points);
-  slice(pred.world_points_conf);
-  training::VggtBatch batch = BatchOf(w, device);
-  if (normalize) {
-    ASSIGN_OR_RETURN(training::VggtNormalizedBatch n, training::NormalizeVggtBatch(batch));
-    batch = n.batch;
+  ASSIGN_OR_RETURN(const training::VggtBatch batch, TargetsOf(w, device, normalize));
+  return training::ComputeVggtLosses(training::ItemOf(PredictionsOf(out), first), batch);
+}
+
+// The ground truth of `windows` (each normalised alone) as one batch; InvalidArgument naming the
+// window whose ground truth is incomplete.
+Result<training::VggtBatch> StackedTargets(const std::vector<const data::WindowTensors*>& windows,
+                                           const at::Device& device, bool normalize) {
+  std::vector<training::VggtBatch> parts;
+  for (size_t v = 0; v < windows.size(); ++v) {
+    const data::WindowTensors* w = windows[v];
+    if (!w->depth.defined() || !w->world_points.defined() || !w->valid.defined() ||
+        !w->extrinsics.defined() || !w->intrinsics.defined()) {
+      return InvalidArgumentError("source window " + std::to_string(v) +
+                                  " of the batch: no complete ground truth (depth, world_points, "
+                                  "valid, extrinsics, intrinsics)");
+    }
+    ASSIGN_OR_RETURN(training::VggtBatch batch, TargetsOf(*w, device, normalize));
+    parts.push_back(std::move(batch));
   }
-  return training::ComputeVggtLosses(pred, batch);
+  const auto cat = [&parts](at::Tensor training::VggtBatch::*field) {
+    std::vector<at::Tensor> all;
+    for (const training::VggtBatch& b : parts) all.push_back(b.*field);
+    return all.front().defined() ? at::cat(all) : at::Tensor();
+  };
+  training::VggtBatch batch;
+  batch.extrinsics = cat(&training::VggtBatch::extrinsics);
+  batch.intrinsics = cat(&training::VggtBatch::intrinsics);
+  batch.depths = cat(&training::VggtBatch::depths);
+  batch.world_points = cat(&training::VggtBatch::world_points);
+  batch.point_masks = cat(&training::VggtBatch::point_masks);
+  batch.images = cat(&training::VggtBatch::images);
+  return batch;
 }
 
 }  // namespace
@@ -372,36 +401,9 @@ Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
     ASSIGN_OR_RETURN(auto l, LossesOfSlice(out, 0, *windows.front(), device, normalize));
     return std::vector<std::map<std::string, at::Tensor>>{std::move(l)};
   }
-  // Every window's own (normalised) ground truth, one batch; the losses of each item alone
-  // (ComputeVggtLossesPerItem: one pass over the batch, no device read).
-  std::vector<training::VggtBatch> parts;
-  for (size_t v = 0; v < windows.size(); ++v) {
-    const data::WindowTensors* w = windows[v];
-    if (!w->depth.defined() || !w->world_points.defined() || !w->valid.defined() ||
-        !w->extrinsics.defined() || !w->intrinsics.defined()) {
-      return InvalidArgumentError("source window " + std::to_string(v) +
-                                  " of the batch: no complete ground truth (depth, world_points, "
-                                  "valid, extrinsics, intrinsics)");
-    }
-    training::VggtBatch batch = BatchOf(*w, device);
-    if (normalize) {
-      ASSIGN_OR_RETURN(training::VggtNormalizedBatch n, training::NormalizeVggtBatch(batch));
-      batch = n.batch;
-    }
-    parts.push_back(std::move(batch));
-  }
-  const auto cat = [&parts](at::Tensor training::VggtBatch::*field) {
-    std::vector<at::Tensor> all;
-    for (const training::VggtBatch& b : parts) all.push_back(b.*field);
-    return all.front().defined() ? at::cat(all) : at::Tensor();
-  };
-  training::VggtBatch batch;
-  batch.extrinsics = cat(&training::VggtBatch::extrinsics);
-  batch.intrinsics = cat(&training::VggtBatch::intrinsics);
-  batch.depths = cat(&training::VggtBatch::depths);
-  batch.world_points = cat(&training::VggtBatch::world_points);
-  batch.point_masks = cat(&training::VggtBatch::point_masks);
-  batch.images = cat(&training::VggtBatch::images);
+  // The losses of each item alone (ComputeVggtLossesPerItem: one pass over the batch, no
+  // device read).
+  ASSIGN_OR_RETURN(const training::VggtBatch batch, StackedTargets(windows, device, normalize));
   return training::ComputeVggtLossesPerItem(PredictionsOf(out), batch);
 }
 

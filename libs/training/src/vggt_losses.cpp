@@ -697,7 +697,8 @@ LossMap CameraPerItem(const VggtPredictions& predictions, const at::Tensor& gt_e
   });
 }
 
-// Item `i` of every prediction and of the batch (the official path's input for one item).
+}  // namespace
+
 VggtPredictions ItemOf(const VggtPredictions& p, int64_t i) {
   auto one = [i](const at::Tensor& t) { return t.defined() ? t.narrow(0, i, 1) : t; };
   VggtPredictions out;
@@ -708,14 +709,13 @@ VggtPredictions ItemOf(const VggtPredictions& p, int64_t i) {
   out.world_points_conf = one(p.world_points_conf);
   return out;
 }
+
 VggtBatch ItemOf(const VggtBatch& batch, int64_t i) {
   auto one = [i](const at::Tensor& t) { return t.defined() ? t.narrow(0, i, 1) : t; };
   return {one(batch.extrinsics), one(batch.intrinsics),   one(batch.depths),
           one(batch.world_points), one(batch.point_masks), one(batch.images),
           one(batch.cam_points)};
 }
-
-}  // namespace
 
 Result<std::map<std::string, at::Tensor>> ComputeVggtLosses(const VggtPredictions& predictions,
                                                             const VggtBatch& batch,

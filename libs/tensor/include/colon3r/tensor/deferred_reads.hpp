@@ -23,19 +23,24 @@ class DeferredReads {
  public:
   // *dest = t, *dest += t, *dest = factor * sqrt(t) for a 0-dim (or one-element) `t`; a tensor of
   // another size throws c10::Error (a programming error, as at::Tensor::item's).
-  void Set(double* dest, const at::Tensor& t) { Push(Kind::kSet, dest, 1.0, t); }
-  void Add(double* dest, const at::Tensor& t) { Push(Kind::kAdd, dest, 1.0, t); }
+  void Set(double* dest, const at::Tensor& t) { Push(Kind::kSet, {dest}, 1.0, t); }
+  void Add(double* dest, const at::Tensor& t) { Push(Kind::kAdd, {dest}, 1.0, t); }
   void Sqrt(double* dest, const at::Tensor& t, double factor = 1.0) {
-    Push(Kind::kSqrt, dest, factor, t);
+    Push(Kind::kSqrt, {dest}, factor, t);
   }
-  // *dests[i] = sqrt(t[i]) for `t` of dests.size() elements.
-  void Sqrts(const std::vector<double*>& dests, const at::Tensor& t);
+  // *dests[i] = sqrt(t[i]) for `t` of dests.size() elements (one copy for all of them).
+  void Sqrts(const std::vector<double*>& dests, const at::Tensor& t) {
+    Push(Kind::kSqrt, dests, 1.0, t);
+  }
 
   // Copies every value to the host at once (float64; one read per device that holds values) and
   // writes the destinations, in the order they were added; then empty. Nothing pending: no
   // device access.
   void Read();
-  void Clear() { entries_.clear(), values_.clear(); }
+  void Clear() {
+    entries_.clear();
+    values_.clear();
+  }
   size_t size() const { return entries_.size(); }
 
  private:
@@ -45,10 +50,12 @@ class DeferredReads {
     double* dest;
     double factor;
   };
-  void Push(Kind kind, double* dest, double factor, const at::Tensor& t);
+  // One value per destination of `dests`: t's elements in order.
+  void Push(Kind kind, const std::vector<double*>& dests, double factor, const at::Tensor& t);
 
-  std::vector<Entry> entries_;
-  std::vector<at::Tensor> values_;  // one element each, float64, on its tensor's device
+  std::vector<Entry> entries_;       // one per destination
+  std::vector<at::Tensor> values_;  // flat float64 copies on their tensors' devices; their
+                                    // elements, in order, are entries_
 };
 
 }  // namespace colon3r

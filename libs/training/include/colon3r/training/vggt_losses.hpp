@@ -143,6 +143,10 @@ Result<std::map<std::string, at::Tensor>> ComputeVggtLosses(const VggtPrediction
                                                             const VggtBatch& batch,
                                                             const VggtLossOptions& options = {});
 
+// Batch item `i` of every defined tensor (views [i:i+1]): one item's input of ComputeVggtLosses.
+VggtPredictions ItemOf(const VggtPredictions& predictions, int64_t i);
+VggtBatch ItemOf(const VggtBatch& batch, int64_t i);
+
 // The loss dictionary of each batch item alone: element b equals ComputeVggtLosses of item b's
 // slices (predictions [b:b+1], batch [b:b+1]) to float rounding, with the same keys, degenerate
 // cases and gradients, computed for all items at once and without reading the device (every
