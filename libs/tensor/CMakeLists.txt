@@ -1,6 +1,7 @@
 # colon3r::tensor — the LibTorch bridge: at::Tensor <-> safetensors, version compatibility.
 colon3r_add_library(tensor
-  SOURCES src/deferred_reads.cpp src/kineto_trace.cpp src/medians.cpp src/op_census.cpp src/tensor_io.cpp src/torch_compat.cpp
+  SOURCES src/deferred_reads.cpp src/kineto_trace.cpp src/medians.cpp src/op_census.cpp
+          src/tensor_io.cpp src/torch_compat.cpp src/upload.cpp
   PUBLIC_DEPS colon3r::core ${TORCH_LIBRARIES})
 if(COLON3R_WITH_CUDA)
   # torch_compat's CUDA helpers (peak memory, device name) use the CUDA runtime API directly.

@@ -414,6 +414,57 @@ TEST_F(StudentStepTest, AReliabilityMapSurvivesItsWireFormAndRefusesAWrongDtype)
                                            HasSubstr("tensors[w_pix]")));
 }
 
+// The values the step's cross-view loss no longer checks on the device are checked where a map
+// enters from the wire: each broken field is named with its count, and the map's own pass.
+TEST_F(StudentStepTest, AReliabilityMapFromTheWireIsRefusedForValuesTheStepReliesOn) {
+  ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
+  ASSERT_OK_AND_ASSIGN(const ReliabilityMap map, Map(run));
+  ASSERT_OK(map.CheckValues());
+  const auto refused = [&](const std::string& field, const auto& mutate) {
+    ReliabilityMap back;
+    back.frames = map.frames;
+    back.height = map.height;
+    back.width = map.width;
+    back.usable = true;
+    TensorList wire;
+    for (const auto& [k, t] : map.ToTensors()) wire.emplace_back(k, t.clone());
+    for (auto& [k, t] : wire) {
+      if (k == field) mutate(t);
+    }
+    return back.SetTensors(wire);
+  };
+  const auto one = [](at::Tensor& t, double v) { t.reshape({-1})[0] = v; };
+  EXPECT_THAT(refused("pairs_dst", [&](at::Tensor& t) { one(t, map.frames); }),
+              ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
+                                           HasSubstr("tensors[pairs_dst]: 1 of")));
+  EXPECT_THAT(refused("pairs_src", [&](at::Tensor& t) { one(t, -1); }),
+              ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
+                                           HasSubstr("tensors[pairs_src]")));
+  EXPECT_THAT(refused("w_pix", [&](at::Tensor& t) { one(t, std::nan("")); }),
+              ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
+                                           HasSubstr("tensors[w_pix]: 1 of")));
+  EXPECT_THAT(refused("w_pair", [&](at::Tensor& t) { one(t, -0.5); }),
+              ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
+                                           HasSubstr("tensors[w_pair]")));
+  // A masked-out pixel given weight, a masked pixel given a non-finite transfer.
+  const at::Tensor out_of_mask = (~map.mask).reshape({-1}).nonzero();
+  const at::Tensor in_mask = map.mask.reshape({-1}).nonzero();
+  ASSERT_GT(out_of_mask.size(0), 0);
+  ASSERT_GT(in_mask.size(0), 0);
+  const int64_t outside = out_of_mask[0][0].item<int64_t>();
+  const int64_t inside = in_mask[0][0].item<int64_t>();
+  EXPECT_THAT(refused("w_pix", [&](at::Tensor& t) { t.reshape({-1})[outside] = 0.5; }),
+              ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
+                                           HasSubstr("w_pix > 0 only where mask")));
+  EXPECT_THAT(refused("transferred_depth",
+                      [&](at::Tensor& t) { t.reshape({-1})[inside] = INFINITY; }),
+              ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
+                                           HasSubstr("tensors[transferred_depth]")));
+  EXPECT_THAT(refused("pixels", [&](at::Tensor& t) { t.reshape({-1, 2})[inside][1] = NAN; }),
+              ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument,
+                                           HasSubstr("tensors[pixels]")));
+}
+
 TEST_F(StudentStepTest, CudaGraphTrainingIsRefusedOffCudaAndWithCheckpointingNamingTheField) {
   config::Colon3rConfig c = Config("colon3r");
   c.mutable_run()->set_cuda_graph_training(true);

@@ -199,9 +199,9 @@ TEST_F(CliReliabilityTest, RedactedReportHasNoFramePicturesAndRepeatTimesTheRuns
   EXPECT_EQ(times["pixel_terms"], "one pass");
   // The operator census of one more run: hundreds of ATen operators, no device read on the CPU,
   // the bytes of at least the 12 pairs' maps.
-  EXPECT_THAT(r.output, HasSubstr("| census | ATen ops | device reads | input MB |"));
+  EXPECT_THAT(r.output, HasSubstr("| census | ATen ops | host syncs | input MB |"));
   EXPECT_GT(times["census"]["ops"].get<int64_t>(), 100);
-  EXPECT_EQ(times["census"]["device_reads"].get<int64_t>(), 0);
+  EXPECT_EQ(times["census"]["host_syncs"].get<int64_t>(), 0);
   EXPECT_GT(times["census"]["input_mb"].get<double>(), 12 * 112 * 84 * 4 / 1e6);
   EXPECT_FALSE(times["census"]["top"].empty());
 }

@@ -60,7 +60,7 @@ TEST(CliBenchUpdate, PrintsThePhasesAndTheOperatorCensusOfEachPhase) {
                                      /*merge_stderr=*/true);
   ASSERT_EQ(r.exit_code, 0) << r.output;
   EXPECT_THAT(r.output, HasSubstr("| student step |"));
-  EXPECT_THAT(r.output, HasSubstr("| phase | ATen ops | device reads | autograd nodes |"));
+  EXPECT_THAT(r.output, HasSubstr("| phase | ATen ops | host syncs | autograd nodes |"));
   std::ifstream in(json);
   const nlohmann::json j = nlohmann::json::parse(in);
   const nlohmann::json& census = j.at("census");
@@ -78,7 +78,7 @@ TEST(CliBenchUpdate, PrintsThePhasesAndTheOperatorCensusOfEachPhase) {
   EXPECT_GT(census.at("student step").at("autograd_nodes").get<int64_t>(), 100);
   EXPECT_GE(census.at("student step").at("ops_nested").get<int64_t>(), step);
   for (const auto& [phase, counts] : census.items()) {
-    EXPECT_EQ(counts.at("device_reads").get<int64_t>(), 0) << phase;
+    EXPECT_EQ(counts.at("host_syncs").get<int64_t>(), 0) << phase;
   }
   EXPECT_LT(j.at("eager_op_host_us").get<double>(), 0.0);  // no CUDA: not measured
 }

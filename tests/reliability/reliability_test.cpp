@@ -432,12 +432,31 @@ TEST(TeacherReliability, PairWithoutOverlapHasZeroWeight) {
 
 // ---- Sequence gate and final weights ---------------------------------------------------------
 
+// CombineWithStudent, and its device half's w_seq and weights checked against it (the training
+// step uses them without reading the device).
 Reliability Combine(const Window& w, const at::Tensor& student) {
   auto teacher = ComputeTeacherReliability(w.images, w.Geometry(), {});
   EXPECT_OK(teacher);
   auto result = CombineWithStudent(*teacher, student, {});
   EXPECT_OK(result);
+  auto device = CombineOnDevice(*teacher, student, {});
+  EXPECT_OK(device);
+  if (device.ok() && result.ok()) {
+    EXPECT_EQ(device->w_seq.item<double>(), result->w_seq ? 1.0 : 0.0) << result->reason;
+    EXPECT_TRUE(at::equal(device->weights, result->weights));
+    EXPECT_EQ(device->stats.numel(), 5 + 3 * teacher->frames);
+  }
   return std::move(result).value();
+}
+
+TEST(CombineWithStudent, FinishRefusesStatisticsOfAnotherWindow) {
+  const Window w = TiltedPlane(4);
+  auto teacher = ComputeTeacherReliability(w.images, w.Geometry(), {});
+  ASSERT_OK(teacher);
+  auto device = CombineOnDevice(*teacher, w.depth, {});
+  ASSERT_OK(device);
+  EXPECT_THAT(FinishCombination(*teacher, *device, std::vector<double>(5 + 3 * 3, 1.0), {}),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("expected 5 + 3 x 4")));
 }
 
 TEST(CombineWithStudent, ConsistentWindowIsAccepted) {

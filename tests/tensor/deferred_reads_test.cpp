@@ -7,6 +7,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <string>
+#include <vector>
 
 #include "colon3r/tensor/op_census.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
@@ -39,6 +41,32 @@ void ExpectValuesOfItem(const at::Device& device) {
 }
 
 TEST(DeferredReads, WritesTheValuesOfItemAtRead) { ExpectValuesOfItem(at::kCPU); }
+
+TEST(DeferredReads, SetsEachElementThenRunsTheWorkOnTheValues) {
+  DeferredReads reads;
+  double a = 0, b = 0, c = -1;
+  std::vector<std::string> log;
+  reads.Sets({&a, &b}, at::tensor({1.5, -2.0}));
+  reads.Then([&] { log.push_back("first " + std::to_string(a + b)); });
+  reads.Set(&c, at::tensor(4.0));
+  reads.Then([&] {
+    log.push_back("second " + std::to_string(c));
+    reads.Set(&c, at::tensor(9.0));  // queued for the next Read
+  });
+  EXPECT_TRUE(log.empty());
+  reads.Read();
+  ASSERT_EQ(log.size(), 2u);
+  EXPECT_EQ(log[0], "first " + std::to_string(-0.5));
+  EXPECT_EQ(log[1], "second " + std::to_string(4.0));
+  EXPECT_EQ(reads.size(), 1u);
+  reads.Read();
+  EXPECT_EQ(c, 9.0);
+  EXPECT_EQ(log.size(), 2u);  // each callback runs once
+  reads.Then([&] { log.push_back("dropped"); });
+  reads.Clear();
+  reads.Read();
+  EXPECT_EQ(log.size(), 2u);
+}
 
 TEST(DeferredReads, RefusesATensorOfAnotherSize) {
   DeferredReads reads;

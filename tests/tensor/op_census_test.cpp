@@ -1,6 +1,8 @@
-// OpCensus on the CPU: what a known stretch of operators counts as, nested operators kept out of
-// the top level, a backward pass's nodes and operators counted, views read as no bytes.
+// OpCensus: what a known stretch of operators counts as, nested operators kept out of the top
+// level, a backward pass's nodes and operators counted, views read as no bytes; on a GPU, every
+// wait for the device counted once.
 #include "colon3r/tensor/op_census.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
@@ -79,6 +81,43 @@ TEST(OpCensus, EagerOpHostMicrosNeedsCuda) {
   } else {
     EXPECT_LT(EagerOpHostMicros(), 0.0);
   }
+}
+
+// What waits for the device counts once however deep it nests: item(), .cpu() (aten::to >
+// _to_copy > copy_), a blocking upload; a device-only operator and a non_blocking upload from
+// pinned memory do not.
+TEST(OpCensus, CudaCountsEveryWaitForTheDeviceOnce) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const at::Tensor x = at::rand({64}, at::TensorOptions().device(at::kCUDA));
+  const at::Tensor pinned = at::ones({64}).pin_memory();
+  const auto syncs_of = [](const auto& work) {
+    OpCensus census;
+    work();
+    return census.counts().syncs;
+  };
+  EXPECT_EQ(syncs_of([&] { (void)(x * 2).sum(); }), 0);
+  EXPECT_EQ(syncs_of([&] { (void)x.sum().item<double>(); }), 1);
+  EXPECT_EQ(syncs_of([&] { (void)x.cpu(); }), 1);
+  EXPECT_EQ(syncs_of([&] { (void)x.to(at::kCPU, at::kDouble); }), 1);
+  EXPECT_EQ(syncs_of([&] { (void)at::tensor({1, 2, 3}, at::kLong).to(x.device()); }), 1);
+  EXPECT_EQ(syncs_of([&] { (void)pinned.to(x.device(), /*non_blocking=*/true); }), 0);
+  EXPECT_EQ(syncs_of([&] { (void)x.index({x > 0.5}); }), 1);  // boolean indexing: nonzero
+  EXPECT_EQ(syncs_of([&] { (void)x.masked_select(x > 0.5); }), 1);
+  {
+    OpCensus census;
+    (void)x.cpu();
+    (void)x.sum().item<double>();
+    const OpCounts c = census.counts();
+    EXPECT_EQ(c.syncs_by_name.at("aten::to > aten::copy_"), 1);
+    EXPECT_EQ(c.syncs_by_name.at("aten::item > aten::_local_scalar_dense") +
+                  (c.syncs_by_name.count("aten::item") ? c.syncs_by_name.at("aten::item") : 0),
+              1);
+  }
+  EXPECT_EQ(syncs_of([&] {
+              (void)x.cpu();
+              (void)x.max().item<float>();
+            }),
+            2);
 }
 
 }  // namespace

@@ -194,7 +194,8 @@ void ReportCensus(const adaptation::AdaptationRun& run, const std::vector<OpCoun
   char cost[32] = "n/a (CPU)";
   if (op_us > 0) std::snprintf(cost, sizeof(cost), "%.1f us", op_us);
   std::printf("\noperator census of one more update (OpCensus; one small eager CUDA op costs "
-              "%s on this host):\n\n| phase | ATen ops | device reads | autograd nodes | "
+              "%s on this host; host syncs: reads, blocking uploads, size reads):\n\n"
+              "| phase | ATen ops | host syncs | autograd nodes | "
               "input MB | host floor ms |\n|---|---|---|---|---|---|\n",
               cost);
   for (size_t i = 0; i < 4; ++i) {
@@ -206,9 +207,17 @@ void ReportCensus(const adaptation::AdaptationRun& run, const std::vector<OpCoun
                 static_cast<long long>(c.top_level), static_cast<long long>(c.syncs),
                 static_cast<long long>(c.backward_nodes), c.input_bytes / 1e6, floor.c_str());
     nlohmann::json& e = j["census"][kPhaseNames[i]];
-    e = {{"ops", c.top_level}, {"ops_nested", c.all}, {"device_reads", c.syncs},
+    e = {{"ops", c.top_level}, {"ops_nested", c.all}, {"host_syncs", c.syncs},
          {"autograd_nodes", c.backward_nodes}, {"input_mb", c.input_bytes / 1e6}};
     for (const auto& [name, count] : c.Top(12)) e["top"][name] = count;
+    for (const auto& [name, count] : c.syncs_by_name) e["syncs_by_operator"][name] = count;
+  }
+  for (size_t i = 0; i < 4; ++i) {
+    if (census[i].syncs_by_name.empty()) continue;
+    std::printf("\n%s's host syncs by operator:", kPhaseNames[i]);
+    for (const auto& [name, count] : census[i].syncs_by_name) {
+      std::printf(" %s %lld,", name.c_str(), static_cast<long long>(count));
+    }
   }
   std::printf("\nthe student step's most frequent operators:");
   for (const auto& [name, count] : census[2].Top(8)) {

@@ -148,7 +148,7 @@ Status ReportTimes(const Flags& flags, const data::WindowTensors& window, const 
     std::snprintf(cost, sizeof(cost), "%.1f", op_us);
     std::snprintf(floor, sizeof(floor), "%.1f", census.top_level * op_us / 1000.0);
   }
-  std::printf("\n| census | ATen ops | device reads | input MB | host floor ms (%s us / op) |\n",
+  std::printf("\n| census | ATen ops | host syncs | input MB | host floor ms (%s us / op) |\n",
               cost);
   std::printf("|---|---|---|---|---|\n| %s | %lld | %lld | %.1f | %s |\n", device.str().c_str(),
               static_cast<long long>(census.top_level), static_cast<long long>(census.syncs),
@@ -164,7 +164,7 @@ Status ReportTimes(const Flags& flags, const data::WindowTensors& window, const 
                       {"width", window.width()}, {"height", window.height()},
                       {"pairs", pairs},         {"runs_ms", ms},
                       {"median_ms", median},     {"p90_ms", p90}};
-  j["census"] = {{"ops", census.top_level}, {"device_reads", census.syncs},
+  j["census"] = {{"ops", census.top_level}, {"host_syncs", census.syncs},
                  {"input_mb", census.input_bytes / 1e6}, {"eager_op_host_us", op_us}};
   for (const auto& [name, count] : census.Top(12)) j["census"]["top"][name] = count;
   return WriteFileAtomically(flags.Get("json"), j.dump(2) + "\n").WithContext("--json");

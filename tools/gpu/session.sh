@@ -78,7 +78,7 @@ for step in $STEPS; do
     : > "$OUT/$step/table.md"
     gt "$left" model_test "${COLON3R_SESSION_GTEST:-*Cuda*:*Fused*:*Concurrent*}:-*TrainingGraph*"
     gt 60 model_test '*TrainingGraph*'
-    gt 60 tensor_test 'RunConcurrently.*:OpCensus.*:KinetoTrace.*:DeferredReads.*'
+    gt 60 tensor_test 'RunConcurrently.*:OpCensus.*:KinetoTrace.*:DeferredReads.*:UploadAsync.*'
     gt 60 reliability_test '*Cuda*:*Fused*'
     gt 90 adaptation_test '*Cuda*'
     (exit "$rc_all")

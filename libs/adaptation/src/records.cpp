@@ -24,6 +24,14 @@ Result<at::Tensor> Take(const TensorList& tensors, const std::string& name, at::
   return InvalidArgumentError("field tensors[" + name + "]: missing");
 }
 
+// The count of `bad` entries as "N of M" for an error naming `field`, or OK when none.
+Status NoneBad(const std::string& field, const at::Tensor& bad, const std::string& expected) {
+  const int64_t n = bad.sum().item<int64_t>();
+  if (n == 0) return OkStatus();
+  return InvalidArgumentError("field tensors[" + field + "]: " + std::to_string(n) + " of " +
+                              std::to_string(bad.numel()) + " values break " + expected);
+}
+
 }  // namespace
 
 TensorList TeacherPrediction::ToTensors() const {
@@ -123,7 +131,20 @@ Status ReliabilityMap::SetTensors(const TensorList& tensors) {
   ASSIGN_OR_RETURN(c_img, Take(tensors, "c_img", at::kBool, {s}));
   ASSIGN_OR_RETURN(exposed_fraction, Take(tensors, "exposed_fraction", at::kFloat, {s}));
   ASSIGN_OR_RETURN(laplacian_variance, Take(tensors, "laplacian_variance", at::kFloat, {s}));
-  return OkStatus();
+  return CheckValues();
+}
+
+Status ReliabilityMap::CheckValues() const {
+  const auto in_range = [&](const at::Tensor& t) { return (t < 0) | (t >= frames); };
+  RETURN_IF_ERROR(NoneBad("pairs_src", in_range(pairs.src), "0 <= src < frames"));
+  RETURN_IF_ERROR(NoneBad("pairs_dst", in_range(pairs.dst) | (pairs.dst == pairs.src),
+                          "0 <= dst < frames, dst != src"));
+  RETURN_IF_ERROR(NoneBad("w_pix", ~at::isfinite(w_pix) | (w_pix < 0), "finite and >= 0"));
+  RETURN_IF_ERROR(NoneBad("w_pair", ~at::isfinite(w_pair) | (w_pair < 0), "finite and >= 0"));
+  RETURN_IF_ERROR(NoneBad("w_pix", (w_pix > 0) & ~mask, "w_pix > 0 only where mask"));
+  RETURN_IF_ERROR(NoneBad("transferred_depth", mask & ~at::isfinite(transferred_depth),
+                          "finite where mask"));
+  return NoneBad("pixels", mask & ~at::isfinite(pixels).all(-1), "finite where mask");
 }
 
 }  // namespace colon3r::adaptation

@@ -13,6 +13,7 @@
 #include "colon3r/model/vggt_graph.hpp"
 #include "colon3r/model/vggt_training_graph.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
+#include "colon3r/tensor/upload.hpp"
 #include "colon3r/training/schedules.hpp"
 #include "colon3r/training/vggt_normalization.hpp"
 
@@ -242,7 +243,7 @@ Result<Prediction> Predict(model::Vggt& m, const data::WindowTensors& w, const a
 Result<Prediction> Predict(const ModelForward& forward, const data::WindowTensors& w,
                            const at::Device& device) {
   Prediction p;
-  ASSIGN_OR_RETURN(p.out, forward(w.images.to(device).unsqueeze(0)));
+  ASSIGN_OR_RETURN(p.out, forward(UploadAsync(w.images, device).unsqueeze(0)));
   p.depth = p.out.depth.squeeze(0).squeeze(-1);
   return p;
 }
@@ -281,12 +282,12 @@ namespace {
 
 training::VggtBatch BatchOf(const data::WindowTensors& w, const at::Device& device) {
   training::VggtBatch b;
-  b.extrinsics = w.extrinsics.to(device).unsqueeze(0);
-  b.intrinsics = w.intrinsics.to(device).unsqueeze(0);
-  b.depths = w.depth.to(device).unsqueeze(0);
-  b.world_points = w.world_points.to(device).unsqueeze(0);
-  b.point_masks = w.valid.to(device).unsqueeze(0);
-  b.images = w.images.to(device).unsqueeze(0);
+  b.extrinsics = UploadAsync(w.extrinsics, device).unsqueeze(0);
+  b.intrinsics = UploadAsync(w.intrinsics, device).unsqueeze(0);
+  b.depths = UploadAsync(w.depth, device).unsqueeze(0);
+  b.world_points = UploadAsync(w.world_points, device).unsqueeze(0);
+  b.point_masks = UploadAsync(w.valid, device).unsqueeze(0);
+  b.images = UploadAsync(w.images, device).unsqueeze(0);
   return b;
 }
 
@@ -396,7 +397,7 @@ Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
   }
   std::vector<at::Tensor> images;
   for (const data::WindowTensors* w : windows) images.push_back(w->images);
-  ASSIGN_OR_RETURN(const model::VggtOutput out, forward(at::stack(images).to(device)));
+  ASSIGN_OR_RETURN(const model::VggtOutput out, forward(UploadAsync(at::stack(images), device)));
   if (windows.size() == 1) {
     ASSIGN_OR_RETURN(auto l, LossesOfSlice(out, 0, *windows.front(), device, normalize));
     return std::vector<std::map<std::string, at::Tensor>>{std::move(l)};

@@ -10,13 +10,16 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <memory>
 #include <utility>
 #include <vector>
 
+#include "colon3r/core/check.hpp"
 #include "colon3r/geometry/cross_view.hpp"
 #include "colon3r/model/checkpoint.hpp"
 #include "colon3r/model/lora.hpp"
 #include "colon3r/reliability/reliability.hpp"
+#include "colon3r/tensor/upload.hpp"
 #include "colon3r/training/target_losses.hpp"
 
 namespace colon3r::adaptation {
@@ -60,22 +63,26 @@ model::NamedTensors AllParameters(const model::Vggt& m) {
   return out;
 }
 
-// The loss weights of the mode's Table II row, from the combined reliability.
+// The loss weights of the mode's Table II row, from the combined reliability (on the device).
 at::Tensor ModeWeights(const ModeTraits& traits, const reliability::TeacherReliability& tr,
-                       const reliability::Reliability& rel) {
+                       const reliability::DeviceCombination& combination) {
   c10::NoGradGuard no_grad;
-  if (traits.w_pix) return rel.weights;
+  if (traits.w_pix) return combination.weights;
   at::Tensor w = tr.mask.to(tr.transferred_depth.scalar_type());
   if (traits.w_pair) w = w * tr.w_pair.view({-1, 1, 1});
-  if (traits.w_seq && !rel.w_seq) w = at::zeros_like(w);
+  if (traits.w_seq) w = w * combination.w_seq;
   return w;
 }
 
 // The target's reliability and loss weights from the teacher's map and the student's (detached)
-// depth; an unusable map gives the invalid-teacher fallback: every weight 0, every pair present,
-// so that the loss stays connected to the graph.
+// depth, without a device read: `combined` (C_geo, rho_n, the reasons) is finished from
+// `combination.stats` once the step reads them (`pending`). An unusable map gives the
+// invalid-teacher fallback: every weight 0, every pair present, so that the loss stays connected
+// to the graph, and `combined` at once.
 struct TargetWeights {
   reliability::TeacherReliability teacher;
+  reliability::DeviceCombination combination;
+  bool pending = false;
   reliability::Reliability combined;
   at::Tensor w;
 };
@@ -86,9 +93,10 @@ Result<TargetWeights> WeightsOfMap(const ReliabilityMap& map, const at::Tensor& 
   TargetWeights out;
   if (map.usable) {
     out.teacher = map.ToTeacher();
-    ASSIGN_OR_RETURN(out.combined,
-                     reliability::CombineWithStudent(out.teacher, student_depth, options));
-    out.w = ModeWeights(traits, out.teacher, out.combined);
+    ASSIGN_OR_RETURN(out.combination,
+                     reliability::CombineOnDevice(out.teacher, student_depth, options));
+    out.pending = true;
+    out.w = ModeWeights(traits, out.teacher, out.combination);
     return out;
   }
   const int64_t frames = map.frames;
@@ -103,6 +111,30 @@ Result<TargetWeights> WeightsOfMap(const ReliabilityMap& map, const at::Tensor& 
   out.combined.rho_n = std::numeric_limits<double>::quiet_NaN();
   out.combined.reason = map.unusable_reason;
   return out;
+}
+
+// s.w_seq, s.rho_n and the reason from the combination's statistics at the reads' Read().
+void SequenceGateLater(DeferredReads& reads, GateStats* s, const TargetWeights& weights,
+                       const reliability::ReliabilityOptions& options) {
+  if (!weights.pending) {
+    s->w_seq = weights.combined.w_seq;
+    s->rho_n = weights.combined.rho_n;
+    s->w_seq_reason = weights.combined.reason;
+    return;
+  }
+  auto stats = std::make_shared<std::vector<double>>(
+      static_cast<size_t>(weights.combination.stats.numel()));
+  std::vector<double*> dests;
+  for (double& v : *stats) dests.push_back(&v);
+  reads.Sets(dests, weights.combination.stats);
+  reads.Then([s, stats, teacher = weights.teacher, combination = weights.combination, options] {
+    Result<reliability::Reliability> r =
+        reliability::FinishCombination(teacher, combination, *stats, options);
+    COLON3R_CHECK(r.ok()) << r.status().ToString();  // the statistics are the combination's
+    s->w_seq = r->w_seq;
+    s->rho_n = r->rho_n;
+    s->w_seq_reason = r->reason;
+  });
 }
 
 // The routing record's slot of a group (lora, camera, depth, point), or -1 for a from-scratch
@@ -155,7 +187,7 @@ at::Tensor GroupSquares(const std::vector<std::pair<model::ParameterGroup, at::T
   }
   if (grads.empty()) return at::zeros({4}, at::kDouble);
   const at::Tensor sq = SquaredNorms(grads);
-  const at::Tensor index = at::tensor(slots, at::kLong).to(sq.device());
+  const at::Tensor index = UploadAsync(at::tensor(slots, at::kLong), sq.device());
   return at::zeros({4}, sq.options()).index_add_(0, index, sq);
 }
 
@@ -305,7 +337,8 @@ Status StudentTrainer::TargetTermsAndStep(const StudentInputs& in, GateStats& s)
   transfer.depth = weights.teacher.transferred_depth;
   transfer.valid = weights.teacher.mask;
   ASSIGN_OR_RETURN(training::CrossViewLoss cv,
-                   training::ComputeCrossViewLoss(sp.depth, transfer, weights.w));
+                   training::ComputeCrossViewLoss(sp.depth, transfer, weights.w,
+                                                  training::InputChecks::kShapesOnly));
   ASSIGN_OR_RETURN(at::Tensor l_anc, training::ComputeAnchorLoss(sp.depth, ref_depth, {}));
   const at::Tensor l_tgt =
       s.lambda_t * (cv.loss + run_.config.adaptation().lambda_anc() * l_anc);
@@ -333,9 +366,7 @@ Status StudentTrainer::TargetTermsAndStep(const StudentInputs& in, GateStats& s)
   }
   SetLater(reads_, &s.l_cv, cv.loss);
   SetLater(reads_, &s.l_anc, l_anc);
-  s.w_seq = weights.combined.w_seq;
-  s.rho_n = weights.combined.rho_n;
-  s.w_seq_reason = weights.combined.reason;
+  SequenceGateLater(reads_, &s, weights, run_.reliability);
   return OkStatus();
 }
 

@@ -4,6 +4,7 @@
 
 #include "colon3r/adaptation/run.hpp"
 #include "colon3r/reliability/reliability.hpp"
+#include "colon3r/tensor/upload.hpp"
 #include "colon3r/training/ema.hpp"
 
 namespace colon3r::adaptation {
@@ -44,23 +45,26 @@ Result<ReliabilityMap> ScoreTeacher(const data::WindowTensors& window,
                                     const at::Device& device) {
   c10::NoGradGuard no_grad;
   reliability::WindowGeometry geometry;
-  geometry.depth = prediction.depth.to(device);
-  geometry.depth_conf = prediction.depth_conf.to(device);
-  geometry.extrinsics = prediction.extrinsics.to(device);
-  geometry.intrinsics = camera == TargetCamera::kCalibrated ? window.intrinsics.to(device)
-                                                            : prediction.intrinsics.to(device);
+  geometry.depth = UploadAsync(prediction.depth, device);
+  geometry.depth_conf = UploadAsync(prediction.depth_conf, device);
+  geometry.extrinsics = UploadAsync(prediction.extrinsics, device);
+  geometry.intrinsics = camera == TargetCamera::kCalibrated
+                            ? UploadAsync(window.intrinsics, device)
+                            : UploadAsync(prediction.intrinsics, device);
   // C_geo's first clause (METHOD.md §5): a teacher with non-finite or non-positive outputs
-  // (e.g. a collapsed field of view early in training) supervises nothing: w = 0.
+  // (e.g. a collapsed field of view early in training) supervises nothing: w = 0. One read.
+  const at::Tensor& k = geometry.intrinsics;
   const bool finite =
-      at::isfinite(geometry.depth).all().item<bool>() && (geometry.depth > 0).all().item<bool>() &&
-      at::isfinite(geometry.extrinsics).all().item<bool>() &&
-      at::isfinite(geometry.intrinsics).all().item<bool>() &&
-      (geometry.intrinsics.select(-1, 0).select(-1, 0) > 0).all().item<bool>() &&
-      (geometry.intrinsics.select(-1, 1).select(-1, 1) > 0).all().item<bool>();
+      at::stack({at::isfinite(geometry.depth).all(), (geometry.depth > 0).all(),
+                 at::isfinite(geometry.extrinsics).all(), at::isfinite(k).all(),
+                 (k.select(-1, 0).select(-1, 0) > 0).all(),
+                 (k.select(-1, 1).select(-1, 1) > 0).all()})
+          .all()
+          .item<bool>();
   ReliabilityMap map;
   if (finite) {
     ASSIGN_OR_RETURN(const reliability::TeacherReliability tr,
-                     reliability::ComputeTeacherReliability(window.images.to(device), geometry,
+                     reliability::ComputeTeacherReliability(UploadAsync(window.images, device), geometry,
                                                             options));
     map = ReliabilityMap::FromTeacher(tr);
   } else {

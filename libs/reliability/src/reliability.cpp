@@ -8,6 +8,7 @@
 
 #include "colon3r/geometry/depth.hpp"
 #include "colon3r/geometry/se3.hpp"
+#include "colon3r/tensor/upload.hpp"
 #include "image_quality.hpp"
 #include "pixel_terms.hpp"
 #include "tensor_checks.hpp"
@@ -173,8 +174,8 @@ Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
       at::where(in.depth_ok, depth, at::full_like(depth, kNaN)), *camera);  // [S,H,W,3]
   in.normals = internal::SurfaceNormals(in.points);
   in.pairs = geometry::AllDirectedPairs(s);
-  in.pairs.src = in.pairs.src.to(opts.device());
-  in.pairs.dst = in.pairs.dst.to(opts.device());
+  in.pairs.src = UploadAsync(in.pairs.src, opts.device());
+  in.pairs.dst = UploadAsync(in.pairs.dst, opts.device());
   in.relative = geometry::RelativePose(extrinsics.index_select(0, in.pairs.src),
                                        extrinsics.index_select(0, in.pairs.dst));
   in.camera = camera;
@@ -237,13 +238,14 @@ Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
   return out;
 }
 
-Result<Reliability> CombineWithStudent(const TeacherReliability& teacher,
-                                       const at::Tensor& student_depth,
-                                       const ReliabilityOptions& options) {
+Result<DeviceCombination> CombineOnDevice(const TeacherReliability& teacher,
+                                          const at::Tensor& student_depth,
+                                          const ReliabilityOptions& options) {
   const std::string where = "CombineWithStudent";
   RETURN_IF_ERROR(options.Validate().WithContext(where));
   if (teacher.frames < 2 || !teacher.w_pix.defined() || !teacher.w_pair.defined() ||
-      !teacher.c_img.defined()) {
+      !teacher.c_img.defined() || !teacher.h_pair.defined() ||
+      !teacher.exposed_fraction.defined() || !teacher.laplacian_variance.defined()) {
     return InvalidArgumentError(where +
                                 ": teacher reliability is empty, expected the result of "
                                 "ComputeTeacherReliability");
@@ -253,23 +255,55 @@ Result<Reliability> CombineWithStudent(const TeacherReliability& teacher,
                                              "[S,H,W]", "(like the teacher depth)"));
   c10::NoGradGuard no_grad;
   const at::TensorOptions opts = teacher.w_pix.options();
+  const at::TensorOptions f64 = opts.dtype(at::kDouble);
   const at::Tensor depth = student_depth.detach().to(opts);
   const at::Tensor depth_ok = at::isfinite(depth) & (depth > 0);
+  const int64_t p = teacher.h_pair.size(0);
 
+  const at::Tensor c_img = teacher.c_img.all();
+  const at::Tensor passing = teacher.h_pair.sum();
+  const at::Tensor bad_student = (~depth_ok).sum();
+  const at::Tensor student_median =
+      at::nanmedian(at::where(depth_ok, depth, at::full_like(depth, kNaN)).reshape({-1}));
+  // The host logic of FinishCombination, on the device (NaN compares false there as here).
+  const at::Tensor enough_pairs =
+      p > 0 ? passing.to(at::kDouble) / static_cast<double>(p) >= options.min_geo_pair_fraction
+            : at::zeros({}, f64.dtype(at::kBool));
+  const at::Tensor rho = student_median.to(at::kDouble) / teacher.window_median_depth;
+  const at::Tensor w_seq = c_img & (bad_student == 0) & enough_pairs &
+                           (rho >= options.rho_min) & (rho <= options.rho_max);
+  DeviceCombination out;
+  out.w_seq = teacher.teacher_valid ? w_seq.to(opts.dtype()) : at::zeros({}, opts);
+  out.weights = teacher.w_pix * teacher.w_pair.view({p, 1, 1}) * out.w_seq;
+  out.stats = at::cat({at::stack({c_img.to(f64), passing.to(f64), bad_student.to(f64),
+                                  student_median.to(f64), out.weights.mean().to(f64)}),
+                       teacher.c_img.to(f64), teacher.exposed_fraction.to(f64),
+                       teacher.laplacian_variance.to(f64)});
+  return out;
+}
+
+Result<Reliability> FinishCombination(const TeacherReliability& teacher,
+                                      const DeviceCombination& combination,
+                                      const std::vector<double>& stats,
+                                      const ReliabilityOptions& options) {
+  const int64_t s = teacher.frames;
+  if (static_cast<int64_t>(stats.size()) != 5 + 3 * s) {
+    return InvalidArgumentError("FinishCombination: " + std::to_string(stats.size()) +
+                                " statistics, expected 5 + 3 x " + std::to_string(s) +
+                                " (DeviceCombination::stats)");
+  }
+  const double* per_frame = stats.data() + 5;
   Reliability out;
   out.teacher = teacher;
   std::string reasons;
 
   // C_img (every frame).
-  out.c_img = teacher.c_img.all().item<bool>();
+  out.c_img = stats[0] != 0;
   if (!out.c_img) {
-    const at::Tensor exposed = teacher.exposed_fraction.to(at::kCPU, at::kDouble);
-    const at::Tensor variance = teacher.laplacian_variance.to(at::kCPU, at::kDouble);
-    const at::Tensor passed = teacher.c_img.to(at::kCPU);
     for (int64_t i = 0; i < s; ++i) {
-      if (passed[i].item<bool>()) continue;
-      const double fraction = exposed[i].item<double>();
-      const double var = variance[i].item<double>();
+      if (per_frame[i] != 0) continue;
+      const double fraction = per_frame[s + i];
+      const double var = per_frame[2 * s + i];
       std::string detail;
       if (!(fraction >= options.image_min_valid_fraction)) {
         detail = Percent(fraction) + " of pixels with luminance in [" +
@@ -286,13 +320,13 @@ Result<Reliability> CombineWithStudent(const TeacherReliability& teacher,
 
   // C_geo.
   const int64_t p = teacher.h_pair.size(0);
-  const int64_t passing = teacher.h_pair.sum().item<int64_t>();
+  const auto passing = static_cast<int64_t>(stats[1]);
   out.pair_pass_fraction = p > 0 ? static_cast<double>(passing) / static_cast<double>(p) : 0.0;
-  const int64_t bad_student = (~depth_ok).sum().item<int64_t>();
+  const auto bad_student = static_cast<int64_t>(stats[2]);
   if (!teacher.teacher_valid) AppendReason(&reasons, teacher.teacher_invalid_reason);
   if (bad_student > 0) {
     AppendReason(&reasons, "student depth has " + std::to_string(bad_student) + " of " +
-                               std::to_string(depth_ok.numel()) +
+                               std::to_string(s * teacher.height * teacher.width) +
                                " values non-finite or non-positive");
   }
   const bool enough_pairs = out.pair_pass_fraction >= options.min_geo_pair_fraction;
@@ -305,9 +339,7 @@ Result<Reliability> CombineWithStudent(const TeacherReliability& teacher,
   out.c_geo = teacher.teacher_valid && bad_student == 0 && enough_pairs;
 
   // Scale ratio rho_n (Eq. 9).
-  const double student_median =
-      at::nanmedian(at::where(depth_ok, depth, at::full_like(depth, kNaN)).reshape({-1}))
-          .item<double>();
+  const double student_median = stats[3];
   out.rho_n = student_median / teacher.window_median_depth;
   const bool scale_ok = out.rho_n >= options.rho_min && out.rho_n <= options.rho_max;
   if (!scale_ok) {
@@ -321,9 +353,20 @@ Result<Reliability> CombineWithStudent(const TeacherReliability& teacher,
 
   out.w_seq = out.c_img && out.c_geo && scale_ok;
   out.reason = out.w_seq ? std::string() : reasons;
-  out.weights = teacher.w_pix * teacher.w_pair.view({p, 1, 1}) * (out.w_seq ? 1.0 : 0.0);
-  out.mean_weight = out.weights.mean().item<double>();
+  out.weights = combination.weights;
+  out.mean_weight = stats[4];
   return out;
+}
+
+Result<Reliability> CombineWithStudent(const TeacherReliability& teacher,
+                                       const at::Tensor& student_depth,
+                                       const ReliabilityOptions& options) {
+  ASSIGN_OR_RETURN(const DeviceCombination combination,
+                   CombineOnDevice(teacher, student_depth, options));
+  const at::Tensor host = combination.stats.cpu();
+  const double* v = host.data_ptr<double>();
+  return FinishCombination(teacher, combination, std::vector<double>(v, v + host.numel()),
+                           options);
 }
 
 }  // namespace colon3r::reliability

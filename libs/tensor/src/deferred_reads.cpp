@@ -24,7 +24,10 @@ void DeferredReads::Push(Kind kind, const std::vector<double*>& dests, double fa
 }
 
 void DeferredReads::Read() {
-  if (entries_.empty()) return;
+  if (entries_.empty()) {
+    RunThen();
+    return;
+  }
   // One read per device holding values (one in practice; host values cost none). Value j holds
   // the entries [first[j], first[j] + its numel).
   std::vector<double> v(entries_.size());
@@ -60,7 +63,14 @@ void DeferredReads::Read() {
         break;
     }
   }
+  RunThen();
+}
+
+void DeferredReads::RunThen() {
+  // Cleared first: a callback may queue the next stretch's values.
+  std::vector<std::function<void()>> then = std::move(then_);
   Clear();
+  for (const auto& f : then) f();
 }
 
 }  // namespace colon3r

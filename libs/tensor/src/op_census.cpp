@@ -10,6 +10,7 @@
 #include <mutex>
 #include <set>
 #include <stdexcept>
+#include <string>
 
 #include "colon3r/tensor/torch_compat.hpp"
 
@@ -24,6 +25,11 @@ struct CensusState {
 };
 std::atomic<CensusState*> g_state{nullptr};
 thread_local int t_depth = 0;  // operators open on this thread
+// The depth of the synchronising operator open on this thread, -1 when none: a sync counts once
+// whatever it nests (.cpu() is aten::to > aten::_to_copy > aten::copy_; item() is
+// aten::item > aten::_local_scalar_dense).
+thread_local int t_sync_depth = -1;
+thread_local std::string t_top_name;  // the top-level operator open on this thread
 
 // Operators that read no tensor memory (views, metadata, allocation).
 bool IsViewOrMeta(const char* name) {
@@ -54,17 +60,33 @@ int64_t TensorBytes(const c10::IValue& v) {
   return 0;
 }
 
-// A top-level read of device memory by the host: item() (aten::_local_scalar_dense on a device
-// tensor) or a copy whose destination is on the CPU and source is not.
+// An operator that makes the host wait for the device: item() (aten::_local_scalar_dense on a
+// device tensor), one that reads a size back (nonzero, ...), a copy into CPU memory from a device, and a blocking copy from CPU memory to a
+// device (LibTorch synchronises the stream after a copy with a CPU side unless it is
+// non_blocking: at::tensor(...).to(cuda) waits for every queued kernel like a read does).
+// Operators whose output size or value the host learns from the device (their CUDA kernels
+// read a count back inside, through no copy_): nonzero (boolean indexing, masked_select), unique,
+// equal.
+bool ReadsInside(const char* name) {
+  static const std::set<std::string> kReads = {
+      "aten::_local_scalar_dense", "aten::item", "aten::nonzero", "aten::masked_select",
+      "aten::_unique2", "aten::unique_dim", "aten::unique_consecutive", "aten::equal",
+      "aten::is_nonzero"};
+  return kReads.count(name) > 0;
+}
+
 bool IsSync(const at::RecordFunction& fn) {
   const char* name = fn.name();
   const auto inputs = fn.inputs();
-  if (std::strcmp(name, "aten::_local_scalar_dense") == 0 || std::strcmp(name, "aten::item") == 0) {
+  if (ReadsInside(name)) {
     return !inputs.empty() && inputs[0].isTensor() && !inputs[0].toTensor().is_cpu();
   }
   if (std::strcmp(name, "aten::copy_") == 0 && inputs.size() >= 2 && inputs[0].isTensor() &&
       inputs[1].isTensor()) {
-    return inputs[0].toTensor().is_cpu() && !inputs[1].toTensor().is_cpu();
+    const bool to_host = inputs[0].toTensor().is_cpu(), from_host = inputs[1].toTensor().is_cpu();
+    if (to_host && !from_host) return true;
+    const bool non_blocking = inputs.size() >= 3 && inputs[2].isBool() && inputs[2].toBool();
+    return from_host && !to_host && !non_blocking;
   }
   return false;
 }
@@ -91,10 +113,15 @@ std::unique_ptr<at::ObserverContext> OnStart(const at::RecordFunction& fn) {
     return nullptr;
   }
   ++c.all;
+  if (depth == 0) t_top_name = fn.name();
+  if (t_sync_depth < 0 && IsSync(fn)) {
+    ++c.syncs;
+    ++c.syncs_by_name[depth == 0 ? t_top_name : t_top_name + " > " + fn.name()];
+    t_sync_depth = depth;
+  }
   if (depth > 0) return nullptr;
   ++c.top_level;
   ++c.by_name[fn.name()];
-  if (IsSync(fn)) ++c.syncs;
   if (!IsViewOrMeta(fn.name())) {
     for (const c10::IValue& v : fn.inputs()) c.input_bytes += TensorBytes(v);
   }
@@ -104,6 +131,7 @@ std::unique_ptr<at::ObserverContext> OnStart(const at::RecordFunction& fn) {
 void OnEnd(const at::RecordFunction& fn, at::ObserverContext* /*ctx*/) {
   if (fn.scope() == at::RecordScope::BACKWARD_FUNCTION || IsNodeWrapper(fn)) return;
   if (t_depth > 0) --t_depth;
+  if (t_depth == t_sync_depth) t_sync_depth = -1;
 }
 
 }  // namespace
@@ -122,6 +150,12 @@ OpCounts OpCounts::operator-(const OpCounts& earlier) const {
   d.top_level -= earlier.top_level;
   d.all -= earlier.all;
   d.syncs -= earlier.syncs;
+  for (const auto& [name, count] : earlier.syncs_by_name) {
+    auto it = d.syncs_by_name.find(name);
+    if (it == d.syncs_by_name.end()) continue;
+    it->second -= count;
+    if (it->second == 0) d.syncs_by_name.erase(it);
+  }
   d.input_bytes -= earlier.input_bytes;
   d.backward_nodes -= earlier.backward_nodes;
   for (const auto& [name, count] : earlier.by_name) {

@@ -54,7 +54,7 @@ at::Tensor CommonPixels(const at::Tensor& student, const at::Tensor& reference,
 
 Result<CrossViewLoss> ComputeCrossViewLoss(const at::Tensor& student_depth,
                                            const geometry::CrossViewTransfer& teacher_transfer,
-                                           const at::Tensor& weights) {
+                                           const at::Tensor& weights, InputChecks checks) {
   RETURN_IF_ERROR(CheckShape(student_depth, "student_depth", "[S,H,W]", {-1, -1, -1}));
   RETURN_IF_ERROR(CheckFloating(student_depth, "student_depth"));
   const int64_t s = student_depth.size(0), h = student_depth.size(1), w = student_depth.size(2);
@@ -104,7 +104,7 @@ Result<CrossViewLoss> ComputeCrossViewLoss(const at::Tensor& student_depth,
   const at::Tensor u_prime = pixels_in.detach().to(options);
   const at::Tensor dst = dst_in.to(student_depth.device());
   const at::Tensor positive = wgt > 0;
-  {
+  if (checks == InputChecks::kShapesAndValues) {
     // One synchronisation for every value check.
     c10::NoGradGuard no_grad;
     std::vector<at::Tensor> counts = {

@@ -74,8 +74,14 @@ struct ReliabilityMap {
   // Tensors only; the scalars and strings travel in the message's own fields.
   TensorList ToTensors() const;
   // Fills the tensors of a map whose scalars (frames, height, width, usable, ...) are already set.
-  // InvalidArgument naming the field for a missing tensor or a wrong dtype / shape.
+  // InvalidArgument naming the field for a missing tensor, a wrong dtype / shape, or values that
+  // CheckValues refuses.
   Status SetTensors(const TensorList& tensors);
+  // What the student step relies on without reading the device (its cross-view loss checks shapes
+  // only): pair indices in [0, frames) with dst != src, w_pix and w_pair finite and >= 0, w_pix > 0
+  // only where mask, the transferred depth and pixels finite where mask. InvalidArgument naming
+  // the field and the count. Reads the tensors (host tensors from the wire: no device).
+  Status CheckValues() const;
 };
 
 // Where update k's gradient went (issue: "where the gain comes from"): the L2 norm of the

@@ -146,8 +146,29 @@ Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
 // Adds the student-dependent sequence gate: C_geo, rho_n and w_seq, and the final weights.
 //   student_depth [S,H,W] like the teacher depth (detached inside).
 // Errors: InvalidArgument naming student_depth and the expected shape; invalid options.
+// One device read (CombineOnDevice, then FinishCombination of its statistics).
 Result<Reliability> CombineWithStudent(const TeacherReliability& teacher,
                                        const at::Tensor& student_depth,
                                        const ReliabilityOptions& options = {});
+
+// CombineWithStudent in two halves, so that a training step reads nothing until its end: the
+// weights and w_seq on the device (no read), then the host fields (C_img, C_geo, rho_n, the
+// reasons, S_k) from `stats` once they are read with the step's other statistics.
+struct DeviceCombination {
+  at::Tensor weights;  // [P,H,W] Eq. 8, zero where w_seq fails (a device factor)
+  at::Tensor w_seq;    // 0-dim, the weights' dtype: 1 when w_seq holds, else 0
+  // float64 [5 + 3S]: every frame passes C_img, pairs passing h_pair, student values non-finite
+  // or <= 0, the student's window median, mean(weights); then per frame C_img, the exposed
+  // fraction and the Laplacian variance (for the reasons).
+  at::Tensor stats;
+};
+Result<DeviceCombination> CombineOnDevice(const TeacherReliability& teacher,
+                                          const at::Tensor& student_depth,
+                                          const ReliabilityOptions& options = {});
+// `stats`: the host values of combination.stats (5 + 3S of them). InvalidArgument when not.
+Result<Reliability> FinishCombination(const TeacherReliability& teacher,
+                                      const DeviceCombination& combination,
+                                      const std::vector<double>& stats,
+                                      const ReliabilityOptions& options = {});
 
 }  // namespace colon3r::reliability

@@ -15,6 +15,7 @@
 #include <ATen/ATen.h>
 
 #include <cstddef>
+#include <functional>
 #include <vector>
 
 namespace colon3r {
@@ -28,10 +29,16 @@ class DeferredReads {
   void Sqrt(double* dest, const at::Tensor& t, double factor = 1.0) {
     Push(Kind::kSqrt, {dest}, factor, t);
   }
-  // *dests[i] = sqrt(t[i]) for `t` of dests.size() elements (one copy for all of them).
+  // *dests[i] = sqrt(t[i]), *dests[i] = t[i] for `t` of dests.size() elements (one copy for all).
   void Sqrts(const std::vector<double*>& dests, const at::Tensor& t) {
     Push(Kind::kSqrt, dests, 1.0, t);
   }
+  void Sets(const std::vector<double*>& dests, const at::Tensor& t) {
+    Push(Kind::kSet, dests, 1.0, t);
+  }
+  // Work on the values once they are read (a record or message built from them): run by Read()
+  // after every destination is written, in the order added.
+  void Then(std::function<void()> f) { then_.push_back(std::move(f)); }
 
   // Copies every value to the host at once (float64; one read per device that holds values) and
   // writes the destinations, in the order they were added; then empty. Nothing pending: no
@@ -40,6 +47,7 @@ class DeferredReads {
   void Clear() {
     entries_.clear();
     values_.clear();
+    then_.clear();
   }
   size_t size() const { return entries_.size(); }
 
@@ -52,10 +60,12 @@ class DeferredReads {
   };
   // One value per destination of `dests`: t's elements in order.
   void Push(Kind kind, const std::vector<double*>& dests, double factor, const at::Tensor& t);
+  void RunThen();
 
   std::vector<Entry> entries_;       // one per destination
   std::vector<at::Tensor> values_;  // flat float64 copies on their tensors' devices; their
                                     // elements, in order, are entries_
+  std::vector<std::function<void()>> then_;
 };
 
 }  // namespace colon3r

@@ -1,7 +1,7 @@
 #pragma once
 // A census of the ATen operators a stretch of code dispatches: how many (top-level: those a
 // caller issued, not the ones they call inside), how many of them wait for the device (a value
-// read to the host: item(), a copy into CPU memory), and how many bytes their tensor inputs hold
+// read to the host: item(), a copy into CPU memory; a blocking upload from CPU memory), and how many bytes their tensor inputs hold
 // (view and metadata operators left out). It turns "launch-bound" into numbers: eager LibTorch
 // pays a host cost per operator whatever its size, so ops x the measured cost of one is the floor
 // of the host's time, and bytes / bandwidth the floor of the device's.
@@ -22,10 +22,15 @@ namespace colon3r {
 struct OpCounts {
   int64_t top_level = 0;      // operators issued by the caller (nested ones not counted)
   int64_t all = 0;            // every operator dispatched, nested ones included
-  int64_t syncs = 0;          // top-level reads of device memory into the host (item, .cpu())
+  int64_t syncs = 0;  // waits for the device, nested or not, each once: item(), .cpu(), a
+                      // blocking upload (at::tensor(v).to(cuda)), nonzero / boolean indexing,
+                      // unique, equal; non_blocking uploads not
   int64_t input_bytes = 0;    // bytes of the top-level non-view operators' tensor inputs
   int64_t backward_nodes = 0;  // autograd nodes the engine ran
   std::map<std::string, int64_t> by_name;  // top-level operator name -> count
+  // Where the syncs happened: "top-level operator" or "top-level > the nested one that waited"
+  // (aten::to > aten::copy_, aten::index > aten::nonzero) -> count.
+  std::map<std::string, int64_t> syncs_by_name;
 
   // The `n` most frequent top-level operators, "name count" each, most frequent first.
   std::vector<std::pair<std::string, int64_t>> Top(size_t n) const;

@@ -50,10 +50,15 @@ struct CrossViewLoss {
 // pixels not [P,H,W,2], depth or weights not [P,H,W], pairs.dst not [P] int64 with values in
 // [0, S); a weight negative or not finite; a pixel with w > 0 where d~ or u' is not finite, or
 // (when teacher_transfer.valid is defined) where the transfer is not valid. The value checks cost
-// one device synchronisation.
+// one device synchronisation; kShapesOnly leaves them to a caller whose inputs are checked where
+// they enter (a training step: its maps come from ComputeTeacherReliability or from the wire,
+// where adaptation::ReliabilityMap::SetTensors checks the values on the host). Weights <= 0 or
+// NaN still count as 0 then, and a pixel's non-finite transfer then gives a non-finite loss.
+enum class InputChecks { kShapesAndValues, kShapesOnly };
 Result<CrossViewLoss> ComputeCrossViewLoss(const at::Tensor& student_depth,
                                            const geometry::CrossViewTransfer& teacher_transfer,
-                                           const at::Tensor& weights);
+                                           const at::Tensor& weights,
+                                           InputChecks checks = InputChecks::kShapesAndValues);
 
 // Per-frame median of depth [S,H,W] over the pixels where `valid` [S,H,W] (bool; undefined =
 // every pixel) holds AND depth is finite and > 0 -> [S] in depth's dtype, NaN for a frame
