@@ -377,6 +377,9 @@ Status Trainer::Run() {
                      .count();
   ASSIGN_OR_RETURN(std::unique_ptr<adaptation::StudentTrainer> student,
                    adaptation::StudentTrainer::Create(r));
+  // Every update's windows arrive as new tensors over DDS: a device cache could never hit and
+  // would only hold dead windows.
+  student->SetWindowCacheBytes(0);
   RETURN_IF_ERROR(ConnectDataParallel(*student));
   teacher_ = adaptation::TeacherState(adaptation::CloneTensors(student->trainable()),
                                       r.gate.ema_momentum);

@@ -377,6 +377,66 @@ TEST_F(StudentStepTest, AMapOfAnotherWindowIsRefusedNamingIt) {
               ::colon3r::testing::StatusIs(StatusCode::kInvalidArgument, HasSubstr("window 3")));
 }
 
+data::WindowTensors RandomWindow(int64_t s, int64_t h, int64_t w) {
+  data::WindowTensors win;
+  win.images = at::rand({s, 3, h, w});
+  win.depth = at::rand({s, h, w}) + 1;
+  win.valid = win.depth > 1.2;
+  win.extrinsics = at::eye(4).narrow(0, 0, 3).expand({s, 3, 4}).contiguous();
+  win.world_points = at::rand({s, h, w, 3});
+  return win;  // intrinsics undefined (a video window)
+}
+
+TEST(DeviceWindowCache, OnTheCpuIsTheWindowItself) {
+  DeviceWindowCache cache(at::Device(at::kCPU));
+  const data::WindowTensors w = RandomWindow(2, 4, 6);
+  const data::WindowTensors on = cache.On(w);
+  EXPECT_TRUE(on.images.is_same(w.images));
+  EXPECT_EQ(cache.size(), 0);
+}
+
+// A window is uploaded once and reused while it is the same tensors, unchanged; an in-place edit
+// or another window is a miss; the least recently used leaves when the bytes run out.
+TEST(DeviceWindowCache, CudaReusesAnUnchangedWindowAndNeverAStaleOne) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const data::WindowTensors a = RandomWindow(2, 8, 8), b = RandomWindow(2, 8, 8);
+  const int64_t one = static_cast<int64_t>(a.images.nbytes() + a.depth.nbytes() +
+                                           a.valid.nbytes() + a.extrinsics.nbytes() +
+                                           a.world_points.nbytes());
+  DeviceWindowCache cache(at::Device(at::kCUDA), 2 * one);
+  const auto equal = [](const data::WindowTensors& host, const data::WindowTensors& dev) {
+    return dev.images.is_cuda() && at::equal(dev.images.cpu(), host.images) &&
+           at::equal(dev.valid.cpu(), host.valid) &&
+           at::equal(dev.world_points.cpu(), host.world_points) && !dev.intrinsics.defined();
+  };
+  const data::WindowTensors a1 = cache.On(a);
+  EXPECT_TRUE(equal(a, a1));
+  const data::WindowTensors a2 = cache.On(a);
+  EXPECT_TRUE(a2.images.is_same(a1.images));
+  EXPECT_EQ(cache.hits(), 1);
+  EXPECT_EQ(cache.bytes(), one);
+  a.images.mul_(0.5);  // edited in place: the copy is stale
+  const data::WindowTensors a3 = cache.On(a);
+  EXPECT_FALSE(a3.images.is_same(a1.images));
+  EXPECT_TRUE(equal(a, a3));
+  EXPECT_EQ(cache.misses(), 2);
+  data::WindowTensors a_other_depth = a;  // same images, another depth tensor
+  a_other_depth.depth = a.depth + 1;
+  EXPECT_TRUE(at::equal(cache.On(a_other_depth).depth.cpu(), a_other_depth.depth));
+  EXPECT_EQ(cache.misses(), 3);
+  EXPECT_TRUE(equal(b, cache.On(b)));
+  EXPECT_EQ(cache.size(), 2);
+  const data::WindowTensors c = RandomWindow(2, 8, 8);
+  EXPECT_TRUE(equal(c, cache.On(c)));  // evicts the least recently used (a)
+  EXPECT_EQ(cache.size(), 2);
+  EXPECT_LE(cache.bytes(), 2 * one);
+  const int64_t misses = cache.misses();
+  (void)cache.On(b);
+  EXPECT_EQ(cache.misses(), misses) << "b stayed";
+  (void)cache.On(a_other_depth);
+  EXPECT_EQ(cache.misses(), misses + 1) << "a left";
+}
+
 TEST_F(StudentStepTest, TheReferenceCacheIsBoundedAndRecomputesTheSameDepth) {
   ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
   ASSERT_OK_AND_ASSIGN(auto reference, LoadReference(run));

@@ -109,9 +109,8 @@ TEST(OpCensus, CudaCountsEveryWaitForTheDeviceOnce) {
     (void)x.sum().item<double>();
     const OpCounts c = census.counts();
     EXPECT_EQ(c.syncs_by_name.at("aten::to > aten::copy_"), 1);
-    EXPECT_EQ(c.syncs_by_name.at("aten::item > aten::_local_scalar_dense") +
-                  (c.syncs_by_name.count("aten::item") ? c.syncs_by_name.at("aten::item") : 0),
-              1);
+    EXPECT_EQ(c.syncs_by_name.count("aten::item"), 1u);  // item() waits, not what it nests
+    EXPECT_EQ(c.syncs_by_name.size(), 2u);
   }
   EXPECT_EQ(syncs_of([&] {
               (void)x.cpu();

@@ -7,6 +7,7 @@
 // The device is synchronised between phases so that each phase's time is its own. --trace writes
 // a Kineto trace of one more update (where the device's time goes; the profiler slows the host).
 #include <ATen/ATen.h>
+#include <ATen/record_function.h>
 
 #include <algorithm>
 #include <chrono>
@@ -142,15 +143,22 @@ Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases, bool census =
     in.target = &b.target.window(in.target_index);
     auto t = Clock::now();
     const adaptation::TeacherState& state = b.teacher.state;
-    ASSIGN_OR_RETURN(const adaptation::TeacherPrediction prediction,
-                     adaptation::PredictTeacher(b.teacher_forward, *in.target, run.device, k,
-                                                in.target_index, state.version(),
-                                                state.weights_update()));
+    adaptation::TeacherPrediction prediction;
+    {
+      RECORD_USER_SCOPE("colon3r::teacher_prediction");  // named ranges of a --trace
+      ASSIGN_OR_RETURN(prediction,
+                       adaptation::PredictTeacher(b.teacher_forward, *in.target, run.device, k,
+                                                  in.target_index, state.version(),
+                                                  state.weights_update()));
+    }
     predict = MsSince(t);
     phase_done();
     t = Clock::now();
-    ASSIGN_OR_RETURN(map, adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
-                                                   run.reliability, run.device));
+    {
+      RECORD_USER_SCOPE("colon3r::teacher_reliability");
+      ASSIGN_OR_RETURN(map, adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
+                                                     run.reliability, run.device));
+    }
     score = MsSince(t);
     phase_done();
     in.reliability = &map;
@@ -166,6 +174,7 @@ Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases, bool census =
   phases.step_peak = std::max(phases.step_peak, CudaPeakAllocatedBytes());  // warm-up too
   t = Clock::now();
   if (run.traits.target) {
+    RECORD_USER_SCOPE("colon3r::gate_ema");
     const training::GateDecision decision = b.gate->Decide(k, stats.s_k, stats.delta_scale);
     RETURN_IF_ERROR(b.teacher.state.Apply(decision, b.student->trainable()));
   }

@@ -132,7 +132,7 @@ CFG
           tee "$R/bench-update-$variant.md" || echo "gpu/bench: update variant $variant failed (rc $?)"
         if [ ${#trace[@]} -gt 0 ] && [ -f "$D/trace-$variant.json" ]; then
           echo "#### $variant: Kineto trace of one update" && echo
-          python3 tools/gpu/trace_summary.py "$D/trace-$variant.json" 1 --top 15 |
+          python3 tools/gpu/trace_summary.py "$D/trace-$variant.json" 1 --top 15 --gaps 15 |
             tee "$R/trace-update-$variant.md" || true
         fi
       done

@@ -1,6 +1,7 @@
 #include "colon3r/adaptation/run.hpp"
 
 #include <ATen/Parallel.h>
+#include <ATen/record_function.h>
 #include <c10/core/GradMode.h>
 
 #include <system_error>
@@ -397,7 +398,11 @@ Result<std::vector<std::map<std::string, at::Tensor>>> SourceLossesBatched(
   }
   std::vector<at::Tensor> images;
   for (const data::WindowTensors* w : windows) images.push_back(w->images);
-  ASSIGN_OR_RETURN(const model::VggtOutput out, forward(UploadAsync(at::stack(images), device)));
+  model::VggtOutput out;
+  {
+    RECORD_USER_SCOPE("colon3r::source_forward");
+    ASSIGN_OR_RETURN(out, forward(UploadAsync(at::stack(images), device)));
+  }
   if (windows.size() == 1) {
     ASSIGN_OR_RETURN(auto l, LossesOfSlice(out, 0, *windows.front(), device, normalize));
     return std::vector<std::map<std::string, at::Tensor>>{std::move(l)};

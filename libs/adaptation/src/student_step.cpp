@@ -4,6 +4,7 @@
 
 #include "colon3r/adaptation/data_parallel.hpp"
 
+#include <ATen/record_function.h>
 #include <c10/core/GradMode.h>
 #include <c10/util/Exception.h>
 
@@ -51,6 +52,69 @@ Result<at::Tensor> ReferenceCache::Depth(int64_t index, const data::WindowTensor
   order_.push_front(index);
   depth_.emplace(index, std::make_pair(depth, order_.begin()));
   return depth;
+}
+
+namespace {
+
+std::vector<at::Tensor> TensorsOf(const data::WindowTensors& w) {
+  return {w.images, w.depth, w.valid, w.extrinsics, w.world_points, w.intrinsics};
+}
+
+std::vector<int64_t> VersionsOf(const std::vector<at::Tensor>& tensors) {
+  std::vector<int64_t> out;
+  for (const at::Tensor& t : tensors) out.push_back(t.defined() ? t._version() : -1);
+  return out;
+}
+
+bool SameTensors(const std::vector<at::Tensor>& a, const std::vector<at::Tensor>& b) {
+  for (size_t i = 0; i < a.size(); ++i) {
+    if (a[i].defined() != b[i].defined() || (a[i].defined() && !a[i].is_same(b[i]))) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+data::WindowTensors DeviceWindowCache::On(const data::WindowTensors& window) {
+  if (!device_.is_cuda() || !window.images.defined() || !window.images.is_cpu()) return window;
+  const void* key = window.images.unsafeGetTensorImpl();
+  const std::vector<at::Tensor> tensors = TensorsOf(window);
+  auto it = entries_.find(key);
+  if (it != entries_.end()) {
+    // The entry holds the host tensors, so `key` cannot name a freed and reused TensorImpl.
+    if (SameTensors(TensorsOf(it->second.host), tensors) &&
+        it->second.versions == VersionsOf(tensors)) {
+      ++hits_;
+      order_.splice(order_.begin(), order_, it->second.position);
+      return it->second.device;
+    }
+    bytes_ -= it->second.bytes;
+    order_.erase(it->second.position);
+    entries_.erase(it);
+  }
+  ++misses_;
+  Entry e;
+  e.host = window;
+  e.versions = VersionsOf(tensors);
+  e.device = window;
+  for (at::Tensor* t : {&e.device.images, &e.device.depth, &e.device.valid, &e.device.extrinsics,
+                        &e.device.world_points, &e.device.intrinsics}) {
+    *t = UploadAsync(*t, device_);
+    if (t->defined()) e.bytes += static_cast<int64_t>(t->nbytes());
+  }
+  const data::WindowTensors out = e.device;
+  if (e.bytes > capacity_bytes_) return out;  // used once, not kept
+  while (bytes_ + e.bytes > capacity_bytes_ && !order_.empty()) {
+    auto last = entries_.find(order_.back());
+    bytes_ -= last->second.bytes;
+    entries_.erase(last);
+    order_.pop_back();
+  }
+  order_.push_front(key);
+  e.position = order_.begin();
+  bytes_ += e.bytes;
+  entries_.emplace(key, std::move(e));
+  return out;
 }
 
 namespace {
@@ -259,6 +323,7 @@ Result<std::unique_ptr<StudentTrainer>> StudentTrainer::Create(const AdaptationR
   }
   StudentTrainer* self = t.get();
   t->forward_ = [self](const at::Tensor& images) { return self->StudentForward(images); };
+  t->windows_ = std::make_unique<DeviceWindowCache>(run.device);
   if (run.traits.target) {
     ASSIGN_OR_RETURN(std::shared_ptr<model::Vggt> reference, LoadReference(run));
     t->reference_ = std::make_unique<ReferenceCache>(
@@ -276,6 +341,9 @@ Result<GateStats> StudentTrainer::Step(const StudentInputs& in) {
     reads_.Clear();
     return done;
   }
+  // Named ranges of the step (colon3r::*) for a Kineto trace (tools/gpu/trace_summary.py's idle
+  // table); inactive, each costs a branch.
+  RECORD_USER_SCOPE("colon3r::step_read");
   reads_.Read();
   s.loss += s.l_src;  // L_src + L_tgt (the target part added into s.loss by the reads)
   return s;
@@ -296,10 +364,12 @@ Status StudentTrainer::StepInto(const StudentInputs& in, GateStats& s) {
   adam_->ZeroGrad();
   // Source terms: (1/M_s) sum_v L_src^(v) -> {LoRA, cam, depth, point}.
   const bool shared = dp_ != nullptr && dp_->ranks() > 1;
-  std::vector<const data::WindowTensors*> owned;
+  std::vector<data::WindowTensors> on_device;  // this rank's windows on the device (cached)
   for (int64_t v = 0; v < ms; ++v) {
-    if (!shared || dp_->OwnsSource(v)) owned.push_back(in.source[v]);  // else another rank's
-  }
+    if (!shared || dp_->OwnsSource(v)) on_device.push_back(windows_->On(*in.source[v]));
+  }  // else another rank's
+  std::vector<const data::WindowTensors*> owned;
+  for (const data::WindowTensors& w : on_device) owned.push_back(&w);
   RETURN_IF_ERROR(AccumulateSourceTerms(owned, ms, s));
   if (shared) RETURN_IF_ERROR(SumSourceOverRanks(s));
   s.gradients.measured = true;
@@ -325,9 +395,15 @@ Status StudentTrainer::TargetTermsAndStep(const StudentInputs& in, GateStats& s)
   s.target_window = in.target_index;
   s.teacher_version_used = map.teacher_version;
   s.weights_update_used = map.weights_update;
-  const data::WindowTensors& tw = *in.target;
-  ASSIGN_OR_RETURN(const at::Tensor ref_depth, reference_->Depth(in.target_index, tw));
-  ASSIGN_OR_RETURN(Prediction sp, Predict(forward_, tw, run_.device));
+  const data::WindowTensors tw = windows_->On(*in.target);
+  at::Tensor ref_depth;
+  Prediction sp;
+  {
+    RECORD_USER_SCOPE("colon3r::target_forward");
+    ASSIGN_OR_RETURN(ref_depth, reference_->Depth(in.target_index, tw));
+    ASSIGN_OR_RETURN(sp, Predict(forward_, tw, run_.device));
+  }
+  RECORD_USER_SCOPE("colon3r::target_losses");
   ASSIGN_OR_RETURN(const TargetWeights weights,
                    WeightsOfMap(map, sp.depth.detach(), run_.traits, run_.reliability));
   reads_.Set(&s.s_k, weights.w.mean());
@@ -351,13 +427,18 @@ Status StudentTrainer::TargetTermsAndStep(const StudentInputs& in, GateStats& s)
   } else {
     // The target part = total - source: the source gradients copied first (one operator).
     const std::vector<at::Tensor> source_grads = GradCopies();
+    RECORD_USER_SCOPE("colon3r::target_backward");
     RETURN_IF_ERROR(model::AccumulateGradients(l_tgt, target_branch_));
     NormsLater(reads_, &s.gradients.target, GroupSquares(grouped_, &source_grads));
   }
   reads_.Add(&s.loss, l_tgt);
-  StepAndMeasureLora(s);
+  {
+    RECORD_USER_SCOPE("colon3r::optimizer_step");
+    StepAndMeasureLora(s);
+  }
   s.delta_scale = std::numeric_limits<double>::quiet_NaN();
   if (s.update > run_.gate.hold_updates) {
+    RECORD_USER_SCOPE("colon3r::delta_scale");
     c10::NoGradGuard no_grad;
     ASSIGN_OR_RETURN(Prediction post, Predict(forward_, tw, run_.device));
     ASSIGN_OR_RETURN(const at::Tensor drift,
@@ -437,15 +518,19 @@ Status StudentTrainer::AccumulateSourceTerms(const std::vector<const data::Windo
     for (const data::WindowTensors* w : owned) passes.push_back({w});
   }
   for (const auto& pass : passes) {
-    ASSIGN_OR_RETURN(auto losses,
-                     SourceLossesBatched(forward_, pass, run_.device,
-                                         run_.config.source().normalize_scale()));
     at::Tensor objective;
-    for (const auto& l : losses) {
-      const at::Tensor o = l.at("objective") / static_cast<double>(ms);
-      objective = objective.defined() ? objective + o : o;
+    {
+      RECORD_USER_SCOPE("colon3r::source_losses");
+      ASSIGN_OR_RETURN(auto losses,
+                       SourceLossesBatched(forward_, pass, run_.device,
+                                           run_.config.source().normalize_scale()));
+      for (const auto& l : losses) {
+        const at::Tensor o = l.at("objective") / static_cast<double>(ms);
+        objective = objective.defined() ? objective + o : o;
+      }
+      reads_.Add(&s.l_src, objective);
     }
-    reads_.Add(&s.l_src, objective);
+    RECORD_USER_SCOPE("colon3r::source_backward");
     RETURN_IF_ERROR(model::AccumulateGradients(objective, source_branch_));
   }
   return OkStatus();

@@ -54,6 +54,35 @@ class ReferenceCache {
   std::unordered_map<int64_t, std::pair<at::Tensor, std::list<int64_t>::iterator>> depth_;
 };
 
+// Windows' tensors on the training device, uploaded once and reused while the host window is the
+// same tensors, unchanged (each tensor held and its version counter compared: no stale copy of a
+// window that was replaced or edited in place), most recently used first within
+// `capacity_bytes`. Every update's M_s + 1 windows otherwise cost a pinned-memory copy on the host
+// (~40 MB for `small`) and an upload each. On the CPU, the window itself.
+class DeviceWindowCache {
+ public:
+  static constexpr int64_t kDefaultBytes = int64_t{512} << 20;
+  explicit DeviceWindowCache(at::Device device, int64_t capacity_bytes = kDefaultBytes)
+      : device_(device), capacity_bytes_(capacity_bytes) {}
+  data::WindowTensors On(const data::WindowTensors& window);
+  int64_t hits() const { return hits_; }
+  int64_t misses() const { return misses_; }
+  int64_t bytes() const { return bytes_; }
+  int64_t size() const { return static_cast<int64_t>(order_.size()); }
+
+ private:
+  struct Entry {
+    data::WindowTensors host, device;
+    std::vector<int64_t> versions;
+    int64_t bytes = 0;
+    std::list<const void*>::iterator position;
+  };
+  at::Device device_;
+  int64_t capacity_bytes_, bytes_ = 0, hits_ = 0, misses_ = 0;
+  std::list<const void*> order_;  // keys (the host images' TensorImpl), most recent first
+  std::unordered_map<const void*, Entry> entries_;
+};
+
 // The inputs of update k.
 struct StudentInputs {
   int64_t update = 0;
@@ -92,6 +121,12 @@ class StudentTrainer {
   const model::NamedTensors& trainable() const { return trainable_; }
   model::Vggt& student() { return *student_; }
   const ReferenceCache* reference_cache() const { return reference_.get(); }
+  const DeviceWindowCache& window_cache() const { return *windows_; }
+  // The device window cache's budget (DeviceWindowCache::kDefaultBytes; 0: upload every time,
+  // for windows that are new tensors every update). Empties the cache.
+  void SetWindowCacheBytes(int64_t bytes) {
+    windows_ = std::make_unique<DeviceWindowCache>(run_.device, bytes);
+  }
 
  private:
   explicit StudentTrainer(const AdaptationRun& run) : run_(run) {}
@@ -134,6 +169,7 @@ class StudentTrainer {
   GradientNorms target_norms_;
   std::unique_ptr<training::AdamW> adam_;
   std::unique_ptr<ReferenceCache> reference_;
+  std::unique_ptr<DeviceWindowCache> windows_;
   ModelForward forward_;  // StudentForward, for Predict / SourceLossesBatched
   std::map<std::vector<int64_t>, std::unique_ptr<model::VggtTrainingGraph>> graphs_;
   // The update's statistics (losses, gradient norms, S_k, LoRA's change), read to the host in
