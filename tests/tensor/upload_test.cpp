@@ -1,11 +1,12 @@
 // UploadAsync: a host tensor's values on the device without a wait for the device (the census
 // counts no sync), even while queued work would make a blocking copy wait; on the CPU it is
-// t.to().
+// t.to(). InLayoutOf: one tensor in another's layout.
 #include "colon3r/tensor/upload.hpp"
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
+#include "colon3r/tensor/layout.hpp"
 #include "colon3r/tensor/op_census.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 
@@ -43,6 +44,19 @@ TEST(UploadAsync, CudaCopiesWithoutWaitingAndKeepsTheValues) {
   std::vector<at::Tensor> ups;
   for (int i = 0; i < 8; ++i) ups.push_back(UploadAsync(at::full({1024}, i), cuda));
   for (int i = 0; i < 8; ++i) EXPECT_EQ(ups[i].max().item<float>(), static_cast<float>(i)) << i;
+}
+
+// InLayoutOf (layout.hpp): a gradient laid out as its channels-last weight, the same values; a
+// tensor already in the layout is itself.
+TEST(InLayoutOf, CopiesIntoTheOtherLayoutOnlyWhenTheStridesDiffer) {
+  const at::Tensor weight = at::rand({4, 3, 5, 5}).contiguous(at::MemoryFormat::ChannelsLast);
+  const at::Tensor grad = at::rand({4, 3, 5, 5});
+  const at::Tensor laid = InLayoutOf(grad, weight);
+  EXPECT_EQ(laid.strides(), weight.strides());
+  EXPECT_TRUE(at::equal(laid, grad));
+  EXPECT_TRUE(InLayoutOf(laid, weight).is_same(laid));
+  EXPECT_TRUE(InLayoutOf(grad, grad.clone()).is_same(grad));
+  EXPECT_EQ(InLayoutOf(grad.to(at::kDouble), weight).scalar_type(), at::kDouble);
 }
 
 }  // namespace

@@ -10,6 +10,7 @@
 
 #include "colon3r/core/check.hpp"
 #include "colon3r/model/lora.hpp"
+#include "colon3r/tensor/layout.hpp"
 
 namespace colon3r::model {
 namespace {
@@ -137,16 +138,21 @@ Status AccumulateGradients(const at::Tensor& loss, const std::vector<at::Tensor>
     c10::NoGradGuard no_grad;
     // Two multi-tensor operators for the whole set (the added gradients, the fresh copies)
     // instead of one per parameter: ~360 fewer host dispatches per update of the `small` preset.
+    // Each gradient in its parameter's layout (a channels-last convolution weight's gradient
+    // may come back contiguous): multi-tensor operators take their fast path (a few kernels for
+    // the whole list) only when every pair of tensors has the same strides; one mismatched pair
+    // sends the whole list, here and in the optimizer, through one kernel per tensor.
     std::vector<at::Tensor> existing, added, fresh;
     std::vector<size_t> fresh_index;
     for (size_t i = 0; i < parameters.size(); ++i) {
       if (!grads[i].defined()) continue;
       const at::Tensor& grad = parameters[i].grad();
+      const at::Tensor g = InLayoutOf(grads[i], parameters[i]);
       if (grad.defined()) {
         existing.push_back(grad);
-        added.push_back(grads[i]);
+        added.push_back(InLayoutOf(g, grad));
       } else {
-        fresh.push_back(grads[i]);
+        fresh.push_back(g);
         fresh_index.push_back(i);
       }
     }

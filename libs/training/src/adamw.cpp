@@ -6,6 +6,8 @@
 #include <map>
 #include <vector>
 
+#include "colon3r/tensor/layout.hpp"
+
 namespace colon3r::training {
 
 Status AdamWOptions::Validate() const {
@@ -44,8 +46,8 @@ void AdamW::Step(double lr) {
   std::map<int64_t, Group> groups;
   for (size_t i = 0; i < parameters_.size(); ++i) {
     at::Tensor& p = parameters_[i].second;
-    const at::Tensor& g = p.grad();
-    if (!g.defined()) continue;
+    if (!p.grad().defined()) continue;
+    const at::Tensor g = InLayoutOf(p.grad(), p);  // the multi-tensor fast path (layout.hpp)
     Slot& s = slots_[i];
     if (!s.exp_avg.defined()) {
       s.exp_avg = at::zeros_like(p);

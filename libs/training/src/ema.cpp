@@ -5,7 +5,9 @@
 #include <cmath>
 #include <sstream>
 #include <string>
+#include <vector>
 
+#include "colon3r/tensor/layout.hpp"
 #include "tensor_shape.hpp"
 
 namespace colon3r::training {
@@ -70,10 +72,16 @@ Status EmaUpdate(const model::NamedTensors& teacher, const model::NamedTensors& 
   RETURN_IF_ERROR(CheckPairs(teacher, student, "teacher", "student", /*same_device=*/true));
   c10::NoGradGuard no_grad;
   // The documented arithmetic (ema.hpp): do not rewrite as lerp_ or as one fused expression.
+  // Two multi-tensor operators for the whole set (the same mul_ then add_ per element) instead
+  // of two per tensor: ~360 fewer host dispatches per update of `small`; the student's tensors in
+  // the teacher's layout for their fast path (layout.hpp).
+  std::vector<at::Tensor> t, s;
   for (size_t i = 0; i < teacher.size(); ++i) {
-    at::Tensor t = teacher[i].second;
-    t.mul_(momentum).add_(student[i].second, 1.0 - momentum);
+    t.push_back(teacher[i].second);
+    s.push_back(InLayoutOf(student[i].second, teacher[i].second));
   }
+  at::_foreach_mul_(t, momentum);
+  at::_foreach_add_(t, s, 1.0 - momentum);
   return OkStatus();
 }
 
