@@ -453,9 +453,9 @@ TEST_F(StudentStepTest, TheReferenceCacheIsBoundedAndRecomputesTheSameDepth) {
   EXPECT_EQ(cache.misses(), 4) << "a hit";
 }
 
-TEST_F(StudentStepTest, AReliabilityMapSurvivesItsWireFormAndRefusesAWrongDtype) {
-  ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
-  ASSERT_OK_AND_ASSIGN(const ReliabilityMap map, Map(run));
+// A usable map of `map`'s size, its tensors not yet set, and copies of `map`'s tensors as they
+// would arrive over the wire.
+std::pair<ReliabilityMap, TensorList> EmptyMapAndWire(const ReliabilityMap& map) {
   ReliabilityMap back;
   back.frames = map.frames;
   back.height = map.height;
@@ -463,6 +463,13 @@ TEST_F(StudentStepTest, AReliabilityMapSurvivesItsWireFormAndRefusesAWrongDtype)
   back.usable = true;
   TensorList wire;
   for (const auto& [k, t] : map.ToTensors()) wire.emplace_back(k, t.clone());
+  return {back, wire};
+}
+
+TEST_F(StudentStepTest, AReliabilityMapSurvivesItsWireFormAndRefusesAWrongDtype) {
+  ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
+  ASSERT_OK_AND_ASSIGN(const ReliabilityMap map, Map(run));
+  auto [back, wire] = EmptyMapAndWire(map);
   ASSERT_OK(back.SetTensors(wire));
   EXPECT_TRUE(at::equal(back.w_pix, map.w_pix));
   EXPECT_TRUE(at::equal(back.pairs.dst, map.pairs.dst));
@@ -481,13 +488,7 @@ TEST_F(StudentStepTest, AReliabilityMapFromTheWireIsRefusedForValuesTheStepRelie
   ASSERT_OK_AND_ASSIGN(const ReliabilityMap map, Map(run));
   ASSERT_OK(map.CheckValues());
   const auto refused = [&](const std::string& field, const auto& mutate) {
-    ReliabilityMap back;
-    back.frames = map.frames;
-    back.height = map.height;
-    back.width = map.width;
-    back.usable = true;
-    TensorList wire;
-    for (const auto& [k, t] : map.ToTensors()) wire.emplace_back(k, t.clone());
+    auto [back, wire] = EmptyMapAndWire(map);
     for (auto& [k, t] : wire) {
       if (k == field) mutate(t);
     }
