@@ -5,6 +5,7 @@
 #include "colon3r/tensor/torch_compat.hpp"
 
 #include <ATen/ATen.h>
+#include <ATen/record_function.h>
 #include <gtest/gtest.h>
 #include <torch/csrc/autograd/autograd.h>
 
@@ -63,6 +64,36 @@ TEST(OpCensus, CountsTheBackwardsNodesAndNestedOperatorsApart) {
     EXPECT_EQ(name.find("autograd::engine"), std::string::npos) << name;
   }
   ASSERT_TRUE(w.grad().defined());
+}
+
+TEST(OpCensus, CountsOperatorsAndNodesByTheInnermostNamedRange) {
+  const at::Tensor w = at::ones({8}).set_requires_grad(true);
+  OpCounts c;
+  {
+    OpCensus census;
+    (void)at::ones({2}).add(1.0);  // ones, add
+    at::Tensor loss;
+    {
+      RECORD_USER_SCOPE("test::outer");
+      loss = (w * 2.0).sum();  // mul, sum
+      {
+        RECORD_USER_SCOPE("test::inner");
+        loss = loss.exp();
+      }
+    }
+    {
+      RECORD_USER_SCOPE("test::backward");
+      torch::autograd::backward({loss});
+    }
+    c = census.counts();
+  }
+  EXPECT_EQ(c.ops_by_range.at("(no range)"), 2);
+  EXPECT_EQ(c.ops_by_range.at("test::outer"), 2);
+  EXPECT_EQ(c.ops_by_range.at("test::inner"), 1);
+  EXPECT_GE(c.nodes_by_range.at("test::backward"), 3);  // exp, sum, mul (CPU: this thread)
+  int64_t ops = 0;
+  for (const auto& [range, n] : c.ops_by_range) ops += n;
+  EXPECT_EQ(ops, c.top_level);
 }
 
 TEST(OpCensus, OneAtATimeAndNoCountingAfterwards) {

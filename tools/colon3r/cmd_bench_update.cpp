@@ -228,6 +228,14 @@ void ReportCensus(const adaptation::AdaptationRun& run, const std::vector<OpCoun
       std::printf(" %s %lld,", name.c_str(), static_cast<long long>(count));
     }
   }
+  std::printf("\nthe student step's operators (autograd nodes) by named range:");
+  for (const auto& [range, count] : census[2].ops_by_range) {
+    const auto nodes = census[2].nodes_by_range.find(range);
+    std::printf(" %s %lld (%lld),", range.c_str(), static_cast<long long>(count),
+                static_cast<long long>(nodes == census[2].nodes_by_range.end() ? 0
+                                                                               : nodes->second));
+    j["census"][kPhaseNames[2]]["ops_by_range"][range] = count;
+  }
   std::printf("\nthe student step's most frequent operators:");
   for (const auto& [name, count] : census[2].Top(8)) {
     std::printf(" %s %lld,", name.c_str(), static_cast<long long>(count));

@@ -11,6 +11,7 @@
 #include <set>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "colon3r/tensor/torch_compat.hpp"
 
@@ -30,6 +31,12 @@ thread_local int t_depth = 0;  // operators open on this thread
 // aten::item > aten::_local_scalar_dense).
 thread_local int t_sync_depth = -1;
 thread_local std::string t_top_name;  // the top-level operator open on this thread
+thread_local std::vector<std::string> t_ranges;  // the named ranges open on this thread
+
+const std::string& InnermostRange() {
+  static const std::string kNone = "(no range)";
+  return t_ranges.empty() ? kNone : t_ranges.back();
+}
 
 // Operators that read no tensor memory (views, metadata, allocation).
 bool IsViewOrMeta(const char* name) {
@@ -101,6 +108,10 @@ bool IsNodeWrapper(const at::RecordFunction& fn) {
 }
 
 std::unique_ptr<at::ObserverContext> OnStart(const at::RecordFunction& fn) {
+  if (fn.scope() == at::RecordScope::USER_SCOPE) {
+    t_ranges.emplace_back(fn.name());
+    return nullptr;
+  }
   if (fn.scope() == at::RecordScope::FUNCTION && IsNodeWrapper(fn)) return nullptr;
   const bool node = fn.scope() == at::RecordScope::BACKWARD_FUNCTION;
   const int depth = node ? t_depth : t_depth++;
@@ -110,6 +121,7 @@ std::unique_ptr<at::ObserverContext> OnStart(const at::RecordFunction& fn) {
   OpCounts& c = state->counts;
   if (node) {
     ++c.backward_nodes;
+    ++c.nodes_by_range[InnermostRange()];
     return nullptr;
   }
   ++c.all;
@@ -122,6 +134,7 @@ std::unique_ptr<at::ObserverContext> OnStart(const at::RecordFunction& fn) {
   if (depth > 0) return nullptr;
   ++c.top_level;
   ++c.by_name[fn.name()];
+  ++c.ops_by_range[InnermostRange()];
   if (!IsViewOrMeta(fn.name())) {
     for (const c10::IValue& v : fn.inputs()) c.input_bytes += TensorBytes(v);
   }
@@ -129,9 +142,24 @@ std::unique_ptr<at::ObserverContext> OnStart(const at::RecordFunction& fn) {
 }
 
 void OnEnd(const at::RecordFunction& fn, at::ObserverContext* /*ctx*/) {
+  if (fn.scope() == at::RecordScope::USER_SCOPE) {
+    if (!t_ranges.empty()) t_ranges.pop_back();
+    return;
+  }
   if (fn.scope() == at::RecordScope::BACKWARD_FUNCTION || IsNodeWrapper(fn)) return;
   if (t_depth > 0) --t_depth;
   if (t_depth == t_sync_depth) t_sync_depth = -1;
+}
+
+// counts -= earlier, key by key; keys that reach 0 leave.
+void SubtractCounts(std::map<std::string, int64_t>& counts,
+                    const std::map<std::string, int64_t>& earlier) {
+  for (const auto& [name, count] : earlier) {
+    auto it = counts.find(name);
+    if (it == counts.end()) continue;
+    it->second -= count;
+    if (it->second == 0) counts.erase(it);
+  }
 }
 
 }  // namespace
@@ -150,20 +178,12 @@ OpCounts OpCounts::operator-(const OpCounts& earlier) const {
   d.top_level -= earlier.top_level;
   d.all -= earlier.all;
   d.syncs -= earlier.syncs;
-  for (const auto& [name, count] : earlier.syncs_by_name) {
-    auto it = d.syncs_by_name.find(name);
-    if (it == d.syncs_by_name.end()) continue;
-    it->second -= count;
-    if (it->second == 0) d.syncs_by_name.erase(it);
-  }
   d.input_bytes -= earlier.input_bytes;
   d.backward_nodes -= earlier.backward_nodes;
-  for (const auto& [name, count] : earlier.by_name) {
-    auto it = d.by_name.find(name);
-    if (it == d.by_name.end()) continue;
-    it->second -= count;
-    if (it->second == 0) d.by_name.erase(it);
-  }
+  SubtractCounts(d.by_name, earlier.by_name);
+  SubtractCounts(d.syncs_by_name, earlier.syncs_by_name);
+  SubtractCounts(d.ops_by_range, earlier.ops_by_range);
+  SubtractCounts(d.nodes_by_range, earlier.nodes_by_range);
   return d;
 }
 
@@ -180,7 +200,8 @@ OpCensus::OpCensus() {
   handle_ = at::addThreadLocalCallback(
       at::RecordFunctionCallback(&OnStart, &OnEnd)
           .needsInputs(true)
-          .scopes({at::RecordScope::FUNCTION, at::RecordScope::BACKWARD_FUNCTION}));
+          .scopes({at::RecordScope::FUNCTION, at::RecordScope::BACKWARD_FUNCTION,
+                   at::RecordScope::USER_SCOPE}));
 }
 
 OpCensus::~OpCensus() {

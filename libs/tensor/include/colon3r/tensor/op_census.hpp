@@ -31,6 +31,10 @@ struct OpCounts {
   // Where the syncs happened: "top-level operator" or "top-level > the nested one that waited"
   // (aten::to > aten::copy_, aten::index > aten::nonzero) -> count.
   std::map<std::string, int64_t> syncs_by_name;
+  // Top-level operators and autograd nodes by the innermost named range open on their thread
+  // (RECORD_USER_SCOPE, e.g. "colon3r::source_losses"; "(no range)" outside any, and for the
+  // work of an autograd engine thread, which does not see its caller's ranges).
+  std::map<std::string, int64_t> ops_by_range, nodes_by_range;
 
   // The `n` most frequent top-level operators, "name count" each, most frequent first.
   std::vector<std::pair<std::string, int64_t>> Top(size_t n) const;
