@@ -64,8 +64,8 @@ Result<ReliabilityMap> ScoreTeacher(const data::WindowTensors& window,
   ReliabilityMap map;
   if (finite) {
     ASSIGN_OR_RETURN(const reliability::TeacherReliability tr,
-                     reliability::ComputeTeacherReliability(UploadAsync(window.images, device), geometry,
-                                                            options));
+                     reliability::ComputeTeacherReliability(UploadAsync(window.images, device),
+                                                            geometry, options));
     map = ReliabilityMap::FromTeacher(tr);
   } else {
     map.frames = geometry.depth.size(0);

@@ -67,10 +67,6 @@ int64_t TensorBytes(const c10::IValue& v) {
   return 0;
 }
 
-// An operator that makes the host wait for the device: item() (aten::_local_scalar_dense on a
-// device tensor), one that reads a size back (nonzero, ...), a copy into CPU memory from a device, and a blocking copy from CPU memory to a
-// device (LibTorch synchronises the stream after a copy with a CPU side unless it is
-// non_blocking: at::tensor(...).to(cuda) waits for every queued kernel like a read does).
 // Operators whose output size or value the host learns from the device (their CUDA kernels
 // read a count back inside, through no copy_): nonzero (boolean indexing, masked_select), unique,
 // equal.
@@ -82,6 +78,11 @@ bool ReadsInside(const char* name) {
   return kReads.count(name) > 0;
 }
 
+// An operator that makes the host wait for the device: item() (aten::_local_scalar_dense on a
+// device tensor), one that reads a size back (nonzero, ...), a copy into CPU memory from a
+// device, and a blocking copy from CPU memory to a device (LibTorch synchronises the stream after
+// a copy with a CPU side unless it is non_blocking: at::tensor(...).to(cuda) waits for every
+// queued kernel like a read does).
 bool IsSync(const at::RecordFunction& fn) {
   const char* name = fn.name();
   const auto inputs = fn.inputs();

@@ -1,10 +1,11 @@
 #pragma once
 // A census of the ATen operators a stretch of code dispatches: how many (top-level: those a
-// caller issued, not the ones they call inside), how many of them wait for the device (a value
-// read to the host: item(), a copy into CPU memory; a blocking upload from CPU memory), and how many bytes their tensor inputs hold
-// (view and metadata operators left out). It turns "launch-bound" into numbers: eager LibTorch
-// pays a host cost per operator whatever its size, so ops x the measured cost of one is the floor
-// of the host's time, and bytes / bandwidth the floor of the device's.
+// caller issued, not the ones they call inside), how many waits for the device they cause (a
+// value read to the host: item(), a copy into CPU memory; a blocking upload from CPU memory), and
+// how many bytes their tensor inputs hold (view and metadata operators left out). It turns
+// "launch-bound" into numbers: eager LibTorch pays a host cost per operator whatever its size, so
+// ops x the measured cost of one is the floor of the host's time, and bytes / bandwidth the floor
+// of the device's.
 //
 //   OpCensus census;                 // counts this thread's operators (and the autograd
 //   RunTheWork();                    // engine's threads that inherit its state) until destroyed
