@@ -411,8 +411,13 @@ TEST(DeviceWindowCache, CudaReusesAnUnchangedWindowAndNeverAStaleOne) {
   };
   const data::WindowTensors a1 = cache.On(a);
   EXPECT_TRUE(equal(a, a1));
-  const data::WindowTensors a2 = cache.On(a);
+  data::WindowTensors renamed = a;  // the same tensors under another name: a hit, its own name
+  renamed.sequence = "renamed";
+  renamed.start = 5;
+  const data::WindowTensors a2 = cache.On(renamed);
   EXPECT_TRUE(a2.images.is_same(a1.images));
+  EXPECT_EQ(a2.sequence, "renamed");
+  EXPECT_EQ(a2.start, 5);
   EXPECT_EQ(cache.hits(), 1);
   EXPECT_EQ(cache.bytes(), one);
   a.images.mul_(0.5);  // edited in place: the copy is stale
@@ -487,6 +492,7 @@ TEST_F(StudentStepTest, AReliabilityMapFromTheWireIsRefusedForValuesTheStepRelie
   ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
   ASSERT_OK_AND_ASSIGN(const ReliabilityMap map, Map(run));
   ASSERT_OK(map.CheckValues());
+  EXPECT_OK(ReliabilityMap().CheckValues());  // an unusable map has no tensors to check
   const auto refused = [&](const std::string& field, const auto& mutate) {
     auto [back, wire] = EmptyMapAndWire(map);
     for (auto& [k, t] : wire) {

@@ -122,6 +122,10 @@ TEST(EmaUpdate, WritesInPlaceWithoutAutogradHistory) {
   }
 }
 
+TEST(EmaUpdate, AnEmptySetIsNoWork) {
+  EXPECT_TRUE(EmaUpdate({}, {}, 0.9).ok());  // the multi-tensor operators refuse empty lists
+}
+
 TEST(EmaUpdate, MomentumOneKeepsTheTeacherAndZeroCopiesTheStudent) {
   Pair p = MakePair(at::kDouble, 5);
   const model::NamedTensors before = Clone(p.teacher);

@@ -135,6 +135,7 @@ Status ReliabilityMap::SetTensors(const TensorList& tensors) {
 }
 
 Status ReliabilityMap::CheckValues() const {
+  if (!usable) return OkStatus();  // no tensors
   const auto in_range = [&](const at::Tensor& t) { return (t < 0) | (t >= frames); };
   RETURN_IF_ERROR(NoneBad("pairs_src", in_range(pairs.src), "0 <= src < frames"));
   RETURN_IF_ERROR(NoneBad("pairs_dst", in_range(pairs.dst) | (pairs.dst == pairs.src),

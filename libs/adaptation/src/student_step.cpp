@@ -86,7 +86,10 @@ data::WindowTensors DeviceWindowCache::On(const data::WindowTensors& window) {
         it->second.versions == VersionsOf(tensors)) {
       ++hits_;
       order_.splice(order_.begin(), order_, it->second.position);
-      return it->second.device;
+      data::WindowTensors out = it->second.device;
+      out.sequence = window.sequence;  // the caller's names, not the first caller's
+      out.start = window.start;
+      return out;
     }
     bytes_ -= it->second.bytes;
     order_.erase(it->second.position);

@@ -268,7 +268,7 @@ Result<DeviceCombination> CombineOnDevice(const TeacherReliability& teacher,
   // The host logic of FinishCombination, on the device (NaN compares false there as here).
   const at::Tensor enough_pairs =
       p > 0 ? passing.to(at::kDouble) / static_cast<double>(p) >= options.min_geo_pair_fraction
-            : at::zeros({}, f64.dtype(at::kBool));
+            : at::full({}, 0.0 >= options.min_geo_pair_fraction, f64.dtype(at::kBool));
   const at::Tensor rho = student_median.to(at::kDouble) / teacher.window_median_depth;
   const at::Tensor w_seq = c_img & (bad_student == 0) & enough_pairs &
                            (rho >= options.rho_min) & (rho <= options.rho_max);

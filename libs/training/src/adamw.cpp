@@ -112,8 +112,9 @@ Status AdamW::LoadState(const std::map<std::string, at::Tensor>& tensors) {
                                     c10::str(p.sizes()));
       }
     }
-    slots[i].exp_avg = m->second.to(p.options()).clone();
-    slots[i].exp_avg_sq = v->second.to(p.options()).clone();
+    // In the parameter's layout (InLayoutOf): the multi-tensor fast path after a resume too.
+    slots[i].exp_avg = InLayoutOf(m->second.to(p.options()), p).clone();
+    slots[i].exp_avg_sq = InLayoutOf(v->second.to(p.options()), p).clone();
     slots[i].step = t->second.item<int64_t>();
     used += 3;
   }

@@ -80,6 +80,7 @@ Status EmaUpdate(const model::NamedTensors& teacher, const model::NamedTensors& 
     t.push_back(teacher[i].second);
     s.push_back(InLayoutOf(student[i].second, teacher[i].second));
   }
+  if (t.empty()) return OkStatus();  // the _foreach_ operators refuse empty lists
   at::_foreach_mul_(t, momentum);
   at::_foreach_add_(t, s, 1.0 - momentum);
   return OkStatus();

@@ -9,7 +9,8 @@
 namespace colon3r {
 
 // t on `device`: a non-blocking copy through pinned memory from the CPU to a CUDA device; t.to()
-// otherwise (already there: t itself). Values and dtype are t's.
+// otherwise (already there: t itself). Values and dtype are t's. A `t` that is already pinned is
+// copied from directly: it must not change until the stream has run the copy.
 at::Tensor UploadAsync(const at::Tensor& t, const at::Device& device);
 
 }  // namespace colon3r
