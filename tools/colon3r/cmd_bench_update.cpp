@@ -13,6 +13,7 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -116,7 +117,36 @@ struct Phases {
   std::vector<OpCounts> census;  // per phase (kPhaseNames), empty until the census update ran
 };
 
-// Update k, each phase timed (the device synchronised between phases); `timed` adds it to
+// The teacher's side of update k, the target window's prediction and reliability, each phase
+// timed on the host into *predict_ms / *score_ms and closed by `phase_done` (the census).
+Result<adaptation::ReliabilityMap> TeacherSide(Bench& b, int64_t k,
+                                               const adaptation::StudentInputs& in,
+                                               double* predict_ms, double* score_ms,
+                                               const std::function<void()>& phase_done) {
+  const adaptation::AdaptationRun& run = b.run;
+  auto t = Clock::now();
+  const adaptation::TeacherState& state = b.teacher.state;
+  adaptation::TeacherPrediction prediction;
+  {
+    RECORD_USER_SCOPE("colon3r::teacher_prediction");  // named ranges of a --trace
+    ASSIGN_OR_RETURN(prediction,
+                     adaptation::PredictTeacher(b.teacher_forward, *in.target, run.device, k,
+                                                in.target_index, state.version(),
+                                                state.weights_update()));
+  }
+  *predict_ms = MsSince(t);
+  phase_done();
+  t = Clock::now();
+  RECORD_USER_SCOPE("colon3r::teacher_reliability");
+  ASSIGN_OR_RETURN(adaptation::ReliabilityMap map,
+                   adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
+                                            run.reliability, run.device));
+  *score_ms = MsSince(t);
+  phase_done();
+  return map;
+}
+
+// Update k, each phase timed on the host (a phase's reads wait for its work); `timed` adds it to
 // `phases`. With `census`, the operators of each phase are counted instead (OpCensus; its
 // callbacks cost time, so that update is not timed).
 Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases, bool census = false) {
@@ -141,26 +171,7 @@ Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases, bool census =
   if (run.traits.target) {
     in.target_index = b.sampler->Target(k);
     in.target = &b.target.window(in.target_index);
-    auto t = Clock::now();
-    const adaptation::TeacherState& state = b.teacher.state;
-    adaptation::TeacherPrediction prediction;
-    {
-      RECORD_USER_SCOPE("colon3r::teacher_prediction");  // named ranges of a --trace
-      ASSIGN_OR_RETURN(prediction,
-                       adaptation::PredictTeacher(b.teacher_forward, *in.target, run.device, k,
-                                                  in.target_index, state.version(),
-                                                  state.weights_update()));
-    }
-    predict = MsSince(t);
-    phase_done();
-    t = Clock::now();
-    {
-      RECORD_USER_SCOPE("colon3r::teacher_reliability");
-      ASSIGN_OR_RETURN(map, adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
-                                                     run.reliability, run.device));
-    }
-    score = MsSince(t);
-    phase_done();
+    ASSIGN_OR_RETURN(map, TeacherSide(b, k, in, &predict, &score, phase_done));
     in.reliability = &map;
   } else {
     phase_done();

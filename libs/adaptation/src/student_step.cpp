@@ -8,6 +8,7 @@
 #include <c10/core/GradMode.h>
 #include <c10/util/Exception.h>
 
+#include <array>
 #include <cmath>
 #include <limits>
 #include <map>
@@ -56,8 +57,16 @@ Result<at::Tensor> ReferenceCache::Depth(int64_t index, const data::WindowTensor
 
 namespace {
 
+// The tensor fields of a window (one list for the cache's comparison and its upload).
+template <typename Window>
+auto FieldsOf(Window& w) {
+  return std::array{&w.images, &w.depth, &w.valid, &w.extrinsics, &w.world_points, &w.intrinsics};
+}
+
 std::vector<at::Tensor> TensorsOf(const data::WindowTensors& w) {
-  return {w.images, w.depth, w.valid, w.extrinsics, w.world_points, w.intrinsics};
+  std::vector<at::Tensor> out;
+  for (const at::Tensor* t : FieldsOf(w)) out.push_back(*t);
+  return out;
 }
 
 std::vector<int64_t> VersionsOf(const std::vector<at::Tensor>& tensors) {
@@ -81,8 +90,7 @@ data::WindowTensors DeviceWindowCache::On(const data::WindowTensors& window) {
   const std::vector<at::Tensor> tensors = TensorsOf(window);
   auto it = entries_.find(key);
   if (it != entries_.end()) {
-    // The entry holds the host tensors, so `key` cannot name a freed and reused TensorImpl.
-    if (SameTensors(TensorsOf(it->second.host), tensors) &&
+    if (SameTensors(it->second.host, tensors) &&
         it->second.versions == VersionsOf(tensors)) {
       ++hits_;
       order_.splice(order_.begin(), order_, it->second.position);
@@ -97,11 +105,10 @@ data::WindowTensors DeviceWindowCache::On(const data::WindowTensors& window) {
   }
   ++misses_;
   Entry e;
-  e.host = window;
+  e.host = tensors;
   e.versions = VersionsOf(tensors);
   e.device = window;
-  for (at::Tensor* t : {&e.device.images, &e.device.depth, &e.device.valid, &e.device.extrinsics,
-                        &e.device.world_points, &e.device.intrinsics}) {
+  for (at::Tensor* t : FieldsOf(e.device)) {
     *t = UploadAsync(*t, device_);
     if (t->defined()) e.bytes += static_cast<int64_t>(t->nbytes());
   }
@@ -143,13 +150,12 @@ at::Tensor ModeWeights(const ModeTraits& traits, const reliability::TeacherRelia
 
 // The target's reliability and loss weights from the teacher's map and the student's (detached)
 // depth, without a device read: `combined` (C_geo, rho_n, the reasons) is finished from
-// `combination.stats` once the step reads them (`pending`). An unusable map gives the
-// invalid-teacher fallback: every weight 0, every pair present, so that the loss stays connected
-// to the graph, and `combined` at once.
+// `combination.stats` once the step reads them. An unusable map gives the invalid-teacher
+// fallback: every weight 0, every pair present, so that the loss stays connected to the graph,
+// no combination, and `combined` at once.
 struct TargetWeights {
   reliability::TeacherReliability teacher;
-  reliability::DeviceCombination combination;
-  bool pending = false;
+  reliability::DeviceCombination combination;  // stats undefined: no map to combine with
   reliability::Reliability combined;
   at::Tensor w;
 };
@@ -162,7 +168,6 @@ Result<TargetWeights> WeightsOfMap(const ReliabilityMap& map, const at::Tensor& 
     out.teacher = map.ToTeacher();
     ASSIGN_OR_RETURN(out.combination,
                      reliability::CombineOnDevice(out.teacher, student_depth, options));
-    out.pending = true;
     out.w = ModeWeights(traits, out.teacher, out.combination);
     return out;
   }
@@ -183,7 +188,7 @@ Result<TargetWeights> WeightsOfMap(const ReliabilityMap& map, const at::Tensor& 
 // s.w_seq, s.rho_n and the reason from the combination's statistics at the reads' Read().
 void SequenceGateLater(DeferredReads& reads, GateStats* s, const TargetWeights& weights,
                        const reliability::ReliabilityOptions& options) {
-  if (!weights.pending) {
+  if (!weights.combination.stats.defined()) {
     s->w_seq = weights.combined.w_seq;
     s->rho_n = weights.combined.rho_n;
     s->w_seq_reason = weights.combined.reason;

@@ -268,7 +268,7 @@ Result<DeviceCombination> CombineOnDevice(const TeacherReliability& teacher,
   // The host logic of FinishCombination, on the device (NaN compares false there as here).
   const at::Tensor enough_pairs =
       p > 0 ? passing.to(at::kDouble) / static_cast<double>(p) >= options.min_geo_pair_fraction
-            : at::full({}, 0.0 >= options.min_geo_pair_fraction, f64.dtype(at::kBool));
+            : at::full({}, 0.0 >= options.min_geo_pair_fraction, opts.dtype(at::kBool));
   const at::Tensor rho = student_median.to(at::kDouble) / teacher.window_median_depth;
   const at::Tensor w_seq = c_img & (bad_student == 0) & enough_pairs &
                            (rho >= options.rho_min) & (rho <= options.rho_max);
@@ -282,6 +282,32 @@ Result<DeviceCombination> CombineOnDevice(const TeacherReliability& teacher,
   return out;
 }
 
+namespace {
+
+// Why C_img failed, per frame that fails it: `per_frame` is DeviceCombination::stats past its
+// first 5 (C_img [S], the exposed fraction [S], the Laplacian variance [S]).
+void AppendFrameReasons(const double* per_frame, int64_t s, const ReliabilityOptions& options,
+                        std::string* reasons) {
+  for (int64_t i = 0; i < s; ++i) {
+    if (per_frame[i] != 0) continue;
+    const double fraction = per_frame[s + i];
+    const double var = per_frame[2 * s + i];
+    std::string detail;
+    if (!(fraction >= options.image_min_valid_fraction)) {
+      detail = Percent(fraction) + " of pixels with luminance in [" +
+               Num(options.image_luminance_min) + ", " + Num(options.image_luminance_max) +
+               "] < " + Percent(options.image_min_valid_fraction);
+    }
+    if (!(var > options.image_min_laplacian_var)) {
+      detail += std::string(detail.empty() ? "" : ", ") + "Laplacian variance " + Num(var) +
+                " <= " + Num(options.image_min_laplacian_var);
+    }
+    AppendReason(reasons, "blank or blurred frame " + std::to_string(i) + " (" + detail + ")");
+  }
+}
+
+}  // namespace
+
 Result<Reliability> FinishCombination(const TeacherReliability& teacher,
                                       const DeviceCombination& combination,
                                       const std::vector<double>& stats,
@@ -292,31 +318,13 @@ Result<Reliability> FinishCombination(const TeacherReliability& teacher,
                                 " statistics, expected 5 + 3 x " + std::to_string(s) +
                                 " (DeviceCombination::stats)");
   }
-  const double* per_frame = stats.data() + 5;
   Reliability out;
   out.teacher = teacher;
   std::string reasons;
 
   // C_img (every frame).
   out.c_img = stats[0] != 0;
-  if (!out.c_img) {
-    for (int64_t i = 0; i < s; ++i) {
-      if (per_frame[i] != 0) continue;
-      const double fraction = per_frame[s + i];
-      const double var = per_frame[2 * s + i];
-      std::string detail;
-      if (!(fraction >= options.image_min_valid_fraction)) {
-        detail = Percent(fraction) + " of pixels with luminance in [" +
-                 Num(options.image_luminance_min) + ", " + Num(options.image_luminance_max) +
-                 "] < " + Percent(options.image_min_valid_fraction);
-      }
-      if (!(var > options.image_min_laplacian_var)) {
-        detail += std::string(detail.empty() ? "" : ", ") + "Laplacian variance " + Num(var) +
-                  " <= " + Num(options.image_min_laplacian_var);
-      }
-      AppendReason(&reasons, "blank or blurred frame " + std::to_string(i) + " (" + detail + ")");
-    }
-  }
+  if (!out.c_img) AppendFrameReasons(stats.data() + 5, s, options, &reasons);
 
   // C_geo.
   const int64_t p = teacher.h_pair.size(0);

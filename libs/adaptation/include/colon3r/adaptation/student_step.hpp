@@ -72,7 +72,8 @@ class DeviceWindowCache {
 
  private:
   struct Entry {
-    data::WindowTensors host, device;
+    std::vector<at::Tensor> host;  // held: the key's TensorImpl cannot be freed and reused
+    data::WindowTensors device;
     std::vector<int64_t> versions;
     int64_t bytes = 0;
     std::list<const void*>::iterator position;
