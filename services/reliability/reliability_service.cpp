@@ -34,6 +34,7 @@ Status RunReliability(ServiceContext& c) {
   RETURN_IF_ERROR(waitset.Attach(control.reader()));
   RETURN_IF_ERROR(waitset.AttachGuard(*c.stop));
 
+  adaptation::TeacherScorer scorer = adaptation::TeacherScorer::ForRun(run, "reliability");
   std::map<std::pair<int64_t, int64_t>, data::WindowTensors> windows;  // (update, window index)
   std::map<std::pair<int64_t, int64_t>, std::vector<transport::PredictionMsg>> predictions;
   while (!c.shutdown->requested()) {
@@ -72,8 +73,7 @@ Status RunReliability(ServiceContext& c) {
         }
         RETURN_IF_ERROR(heartbeat.Beat("working", p->update));
         ASSIGN_OR_RETURN(const adaptation::ReliabilityMap map,
-                         adaptation::ScoreTeacher(w->second, *p, run.target_camera,
-                                                  run.reliability, run.device));
+                         scorer.Score(w->second, *p));
         RETURN_IF_ERROR(map_writer.Write(ToReliabilityMsg(c.run_id, map)));
         c.log->debug("scored update={} window={} usable={}", p->update, p->window_index,
                      map.usable);

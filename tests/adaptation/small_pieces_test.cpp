@@ -163,11 +163,23 @@ TEST(TrainingForwardOptions, Float32ByDefaultBf16OnlyOnCudaOtherValuesNamed) {
     auto cuda = TrainingForwardOptions(config, at::Device(at::kCUDA));
     ASSERT_TRUE(cuda.ok());
     EXPECT_EQ(cuda->autocast_dtype, at::kBFloat16);
+    EXPECT_FALSE(cuda->autocast_dpt_heads);
+  }
+  config.mutable_run()->set_precision("bf16-heads");
+  const auto heads_cpu = TrainingForwardOptions(config, at::kCPU);
+  ASSERT_FALSE(heads_cpu.ok());
+  EXPECT_NE(heads_cpu.status().message().find("run.precision = 'bf16-heads': needs a CUDA device"),
+            std::string::npos);
+  if (CudaAvailable()) {
+    auto cuda = TrainingForwardOptions(config, at::Device(at::kCUDA));
+    ASSERT_TRUE(cuda.ok());
+    EXPECT_EQ(cuda->autocast_dtype, at::kBFloat16);
+    EXPECT_TRUE(cuda->autocast_dpt_heads);
   }
   config.mutable_run()->set_precision("fp8");
   const auto bad = TrainingForwardOptions(config, at::kCPU);
   ASSERT_FALSE(bad.ok());
-  EXPECT_NE(bad.status().message().find("expected f32 or bf16"), std::string::npos);
+  EXPECT_NE(bad.status().message().find("expected f32, bf16 or bf16-heads"), std::string::npos);
 }
 
 }  // namespace

@@ -11,6 +11,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <string>
 #include <utility>
@@ -845,6 +846,87 @@ TEST_F(StudentStepTest, CudaTeacherGraphPredictsLikeEagerAcrossWeightChanges) {
     EXPECT_GT(apart(second_eager, first_eager), 1e-3);  // the weights did change it
     EXPECT_LE(apart(first, first_eager), 1e-5);         // still the first replay's values
   }
+}
+
+// The largest difference of two maps' tensors, relative to each tensor's largest entry; the
+// masks, the usable flags and the window fields must agree exactly (Inf when they do not).
+double MapsApart(const ReliabilityMap& a, const ReliabilityMap& b) {
+  if (a.usable != b.usable || a.teacher_valid != b.teacher_valid ||
+      a.teacher_invalid_reason != b.teacher_invalid_reason || a.update != b.update ||
+      !(std::abs(a.window_median_depth - b.window_median_depth) <=
+        1e-6 * std::abs(b.window_median_depth))) {
+    return std::numeric_limits<double>::infinity();
+  }
+  if (!a.usable) return 0;
+  if (!at::equal(a.mask.cpu(), b.mask.cpu()) || !at::equal(a.h_pair.cpu(), b.h_pair.cpu()) ||
+      !at::equal(a.c_img.cpu(), b.c_img.cpu())) {
+    return std::numeric_limits<double>::infinity();
+  }
+  double worst = 0;
+  for (const auto& [x, y] :
+       {std::pair{a.pixels, b.pixels}, {a.transferred_depth, b.transferred_depth},
+        {a.w_pix, b.w_pix}, {a.w_pair, b.w_pair}, {a.exposed_fraction, b.exposed_fraction},
+        {a.laplacian_variance, b.laplacian_variance}}) {
+    // Values where the mask holds (elsewhere unspecified, METHOD.md §5).
+    const at::Tensor r = y.to(at::kCPU, at::kDouble).nan_to_num(0, 0, 0);
+    const at::Tensor d = (x.to(at::kCPU, at::kDouble).nan_to_num(0, 0, 0) - r).abs();
+    worst = std::max(worst, d.max().item<double>() / (r.abs().max().item<double>() + 1e-12));
+  }
+  return worst;
+}
+
+TEST_F(StudentStepTest, TeacherScorerScoresAsScoreTeacherAndCapturesAGraphOnCuda) {
+  // TeacherScorer: eager on the CPU (no graph); on CUDA under run.cuda_graph_training one graph
+  // per window shape, whose maps equal ScoreTeacher's (the same kernels: 1e-5 of each tensor's
+  // largest entry, masks exactly) on new teacher outputs, stay the caller's own after the next
+  // replay, and say "not finite" for a teacher with a NaN depth, as ScoreTeacher does.
+  const auto check = [&](const AdaptationRun& run, int64_t expected_graphs) {
+    ASSERT_OK_AND_ASSIGN(auto teacher, LoadTeacher(run));
+    ASSERT_OK_AND_ASSIGN(TeacherPrediction first,
+                         PredictTeacher(*teacher, target_, run.device, 1, 0, 0, 0, run.forward));
+    TeacherScorer scorer = TeacherScorer::ForRun(run, "test");
+    ASSERT_OK_AND_ASSIGN(const ReliabilityMap map1, scorer.Score(target_, first));
+    ASSERT_OK_AND_ASSIGN(const ReliabilityMap ref1,
+                         ScoreTeacher(target_, first, run.target_camera, run.reliability,
+                                      run.device));
+    ASSERT_TRUE(ref1.usable);
+    EXPECT_LE(MapsApart(map1, ref1), 1e-5);
+    EXPECT_EQ(scorer.graphs(), expected_graphs);
+    TeacherPrediction second = first;
+    second.update = 2;
+    const at::Tensor index = at::arange(first.depth.numel(), first.depth.options())
+                                 .reshape(first.depth.sizes());
+    second.depth = first.depth * (1.0 + 0.05 * at::sin(0.37 * index));
+    second.extrinsics = first.extrinsics.clone();
+    second.extrinsics.select(-1, 3).add_(0.01);
+    ASSERT_OK_AND_ASSIGN(const ReliabilityMap map2, scorer.Score(target_, second));
+    ASSERT_OK_AND_ASSIGN(const ReliabilityMap ref2,
+                         ScoreTeacher(target_, second, run.target_camera, run.reliability,
+                                      run.device));
+    EXPECT_LE(MapsApart(map2, ref2), 1e-5);
+    EXPECT_FALSE(at::equal(map2.w_pix.cpu(), map1.w_pix.cpu())) << "new inputs were scored";
+    EXPECT_LE(MapsApart(map1, ref1), 1e-5) << "the first map is its own copy";
+    TeacherPrediction broken = second;
+    broken.depth = second.depth.clone();
+    broken.depth[1][10][10] = std::numeric_limits<float>::quiet_NaN();
+    ASSERT_OK_AND_ASSIGN(const ReliabilityMap map3, scorer.Score(target_, broken));
+    EXPECT_FALSE(map3.usable);
+    EXPECT_THAT(map3.unusable_reason, HasSubstr("not finite"));
+    EXPECT_EQ(scorer.graphs(), expected_graphs);
+  };
+  {
+    SCOPED_TRACE("cpu");
+    ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
+    check(run, 0);
+  }
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  SCOPED_TRACE("cuda");
+  config::Colon3rConfig c = Config("colon3r");
+  c.mutable_run()->set_device("cuda");
+  c.mutable_run()->set_cuda_graph_training(true);
+  ASSERT_OK_AND_ASSIGN(const AdaptationRun run, RunOf(c));
+  ASSERT_TRUE(run.cuda_graphs);
+  check(run, ReliabilityGraphsEnabled() ? 1 : 0);
 }
 
 }  // namespace

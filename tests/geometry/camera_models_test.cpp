@@ -4,6 +4,7 @@
 #include <Eigen/LU>
 
 #include <cmath>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -101,6 +102,26 @@ TEST(PinholeCameras, RejectsMalformedIntrinsicsNamingTheField) {
               StatusIs(StatusCode::kInvalidArgument, HasSubstr("fx of frame 1")));
   EXPECT_THAT(PinholeCameras::Create(TwoPinholeIntrinsics(), 0, 480).status(),
               StatusIs(StatusCode::kInvalidArgument, HasSubstr("width > 0")));
+}
+
+// CreateUnread checks on the host what Create does there and counts the focal lengths instead
+// of reading them; its cameras project as Create's.
+TEST(PinholeCameras, CreateUnreadCountsBadFocalLengthsAndChecksTheRest) {
+  at::Tensor bad_focal;
+  ASSERT_OK_AND_ASSIGN(const PinholeCameras good,
+                       PinholeCameras::CreateUnread(TwoPinholeIntrinsics(), 640, 480, &bad_focal));
+  EXPECT_EQ(bad_focal.dim(), 0);
+  EXPECT_EQ(bad_focal.item<int64_t>(), 0);
+  EXPECT_TRUE(at::equal(good.intrinsics(), TwoPinholeIntrinsics()));
+  at::Tensor k = TwoPinholeIntrinsics();
+  k[1][0][0] = -1.0;
+  k[0][1][1] = std::numeric_limits<double>::infinity();
+  ASSERT_TRUE(PinholeCameras::CreateUnread(k, 640, 480, &bad_focal).ok());
+  EXPECT_EQ(bad_focal.item<int64_t>(), 2);
+  EXPECT_THAT(PinholeCameras::CreateUnread(at::eye(3, at::kDouble), 640, 480, &bad_focal).status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("intrinsics: expected [S,3,3]")));
+  EXPECT_THAT(PinholeCameras::CreateUnread(TwoPinholeIntrinsics(), 640, 0, &bad_focal).status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("height > 0")));
 }
 
 TEST(ScaramuzzaParams, C3vdV1HoldsTheOfficialCalibrationAndValidates) {

@@ -24,4 +24,11 @@ inline double MaxRelativeError(const at::Tensor& actual, const at::Tensor& refer
   return scale > 0 ? diff / scale : diff;
 }
 
+// Mean over entries of |actual - reference| / |reference| (on the CPU, float64).
+inline double MeanRelativeError(const at::Tensor& actual, const at::Tensor& reference) {
+  const at::Tensor a = actual.detach().to(at::kCPU, at::kDouble);
+  const at::Tensor r = reference.detach().to(at::kCPU, at::kDouble);
+  return ((a - r).abs() / r.abs().clamp_min(1e-12)).mean().item<double>();
+}
+
 }  // namespace colon3r::model::test_util

@@ -29,12 +29,7 @@ namespace colon3r::model {
 namespace {
 
 using test_util::MaxRelativeError;
-
-double MeanRelativeError(const at::Tensor& actual, const at::Tensor& reference) {
-  const at::Tensor a = actual.detach().to(at::kCPU, at::kDouble);
-  const at::Tensor r = reference.detach().to(at::kCPU, at::kDouble);
-  return ((a - r).abs() / r.abs().clamp_min(1e-12)).mean().item<double>();
-}
+using test_util::MeanRelativeError;
 
 std::shared_ptr<Vggt> SmallModel(at::Device device) {
   auto made = CreateVggt(*VggtConfig::FromPreset("small"), 7);
@@ -87,6 +82,22 @@ TEST(InferencePrecision, ReducedPrecisionsNeedCudaAndLeaveACpuModelUnchanged) {
   EXPECT_EQ(s.code(), StatusCode::kFailedPrecondition);
   EXPECT_NE(s.message().find("needs the model on CUDA"), std::string::npos);
   EXPECT_EQ((*model)->dtype(), at::kFloat);
+}
+
+// COLON3R_CUDNN_BENCHMARK sets cuDNN's benchmark flag (off when unset, LibTorch's default); each
+// case in a re-executed child, where the switch has not been read yet.
+TEST(CudnnBenchmarkSwitchDeathTest, SetsTheFlagAsTheEnvironmentSays) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  auto starts = [](const char* value) {
+    setenv("COLON3R_CUDNN_BENCHMARK", value, 1);
+    const bool set = ApplyCudnnBenchmarkSwitch();
+    std::exit(set == CudnnBenchmarkEnabled() ? (set ? 1 : 2) : 3);
+  };
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(2), "");
+  EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("1"), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
+  EXPECT_DEATH(starts("fast"), "COLON3R_CUDNN_BENCHMARK=\"fast\": expected on, off, 1 or 0");
 }
 
 TEST(VggtGraph, RefusesACpuModel) {

@@ -12,6 +12,9 @@
 #include <gtest/gtest.h>
 #include <torch/csrc/autograd/autograd.h>
 
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
 #include <memory>
 #include <string>
 #include <vector>
@@ -28,6 +31,7 @@ namespace colon3r::model {
 namespace {
 
 using test_util::MaxRelativeError;
+using test_util::MeanRelativeError;
 
 // A `tiny` model with LoRA on its last two global blocks, frozen for adaptation, on `device`;
 // lora_B nonzero so that every trainable tensor has a gradient.
@@ -163,6 +167,84 @@ TEST_F(CudaTrainingGraph, BackwardOfAnOverwrittenReplayThrowsAndNoGradReplaysAre
   auto wrong = (*graph)->Forward(Images({1, 3, 3, 28, 28}, 4));
   ASSERT_FALSE(wrong.ok());
   EXPECT_NE(wrong.status().message().find("captured for"), std::string::npos);
+}
+
+// The whole gradient (every trainable tensor's, concatenated) against the float32 one:
+// ||g - g_ref|| / ||g_ref||.
+double GradientError(const std::vector<at::Tensor>& grads,
+                     const std::vector<at::Tensor>& reference) {
+  double diff = 0, norm = 0;
+  for (size_t i = 0; i < grads.size(); ++i) {
+    const at::Tensor r = reference[i].to(at::kDouble);
+    diff += (grads[i].to(at::kDouble) - r).pow(2).sum().item<double>();
+    norm += r.pow(2).sum().item<double>();
+  }
+  return std::sqrt(diff / std::max(norm, 1e-300));
+}
+
+// run.precision "bf16-heads" (the DPT heads under autocast too) against float32 on the same
+// weights and inputs, eager and graph-replayed, next to the official mixed precision (heads
+// float32). Bound: the whole gradient within 4x the official autocast's error of float32, or 3 %
+// of its norm (bf16 keeps 8 bits: ~0.4 % per rounding, a few dozen roundings deep), no tensor's
+// gradient off by more than 10 % of its largest entry, and the outputs within the inference
+// bound of bf16-heads (vggt_precision_test: depth 2x the official error or 1e-3, and 5 %).
+TEST_F(CudaTrainingGraph, Bf16HeadsGradientsStayNearTheOfficialAutocastOnes) {
+  const ExactConvolutionsScope exact;  // the float32 reference without TF32
+  const std::vector<int64_t> shape = {2, 3, 3, 28, 42};
+  const at::Tensor images = Images(shape, 7);
+  std::vector<at::Tensor> trainable;
+  for (const at::Tensor& p : model_->parameters(true)) {
+    if (p.requires_grad()) trainable.push_back(p);
+  }
+  struct Run {
+    VggtOutput out;
+    std::vector<at::Tensor> grads;
+  };
+  const auto gradients = [&](const VggtOutput& out) {
+    auto g = torch::autograd::grad({ProbeLoss(out)}, trainable, {}, false, false, true);
+    for (size_t i = 0; i < g.size(); ++i) {
+      if (!g[i].defined()) g[i] = at::zeros_like(trainable[i]);
+    }
+    return g;
+  };
+  const auto eager = [&](const VggtForwardOptions& options) {
+    auto out = model_->Forward(images, options);
+    EXPECT_TRUE(out.ok()) << out.status().message();
+    return Run{*out, gradients(*out)};
+  };
+  VggtForwardOptions official;
+  official.autocast_dtype = at::kBFloat16;
+  VggtForwardOptions heads = official;
+  heads.autocast_dpt_heads = true;
+  const Run reference = eager({});
+  const Run autocast = eager(official);
+  const Run bf16_heads = eager(heads);
+  auto graph = VggtTrainingGraph::Capture(model_, shape, heads);
+  ASSERT_TRUE(graph.ok()) << graph.status().message();
+  auto replayed_out = (*graph)->Forward(images);
+  ASSERT_TRUE(replayed_out.ok()) << replayed_out.status().message();
+  const Run replayed{*replayed_out, gradients(*replayed_out)};
+
+  const double official_grad = GradientError(autocast.grads, reference.grads);
+  const double official_depth = MeanRelativeError(autocast.out.depth, reference.out.depth);
+  for (const Run* run : {&bf16_heads, &replayed}) {
+    SCOPED_TRACE(run == &replayed ? "graph-replayed" : "eager");
+    EXPECT_EQ(run->out.depth.scalar_type(), at::kFloat);
+    EXPECT_EQ(run->out.world_points_conf.scalar_type(), at::kFloat);
+    const double grad = GradientError(run->grads, reference.grads);
+    const double depth = MeanRelativeError(run->out.depth, reference.out.depth);
+    std::printf("bf16-heads (%s): gradient error %.4g (official autocast %.4g), depth %.4g "
+                "(official %.4g)\n",
+                run == &replayed ? "replayed" : "eager", grad, official_grad, depth,
+                official_depth);
+    EXPECT_LE(grad, std::max(4.0 * official_grad, 0.03));
+    EXPECT_LE(depth, std::max(2.0 * official_depth, 1e-3));
+    EXPECT_LE(depth, 0.05);
+    EXPECT_LE(MaxRelativeError(run->out.pose_enc, reference.out.pose_enc), 0.05);
+    for (size_t i = 0; i < trainable.size(); ++i) {
+      EXPECT_LE(MaxRelativeError(run->grads[i], reference.grads[i]), 0.1) << "trainable " << i;
+    }
+  }
 }
 
 }  // namespace

@@ -927,5 +927,61 @@ TEST(Reliability, BadShapesAreInvalidArgumentNamingTheTensor) {
               StatusIs(StatusCode::kInvalidArgument, HasSubstr("teacher reliability is empty")));
 }
 
+// The on-device half plus FinishTeacherReliability is ComputeTeacherReliability: the same terms
+// and window fields (a NaN depth and a non-positive confidence give the same reasons); bad focal
+// lengths are counted, then refused by Finish; pairs of another form are refused by name.
+TEST(Reliability, OnDeviceHalfAndFinishEqualTheWholeAndDeferTheFocalCheck) {
+  MessyWindow m = Messy();
+  WindowGeometry g = m.window.Geometry();
+  g.depth_conf = m.conf;
+  g.depth_conf[1][3][4] = -1.0;
+  auto whole = ComputeTeacherReliability(m.window.images, g, {});
+  ASSERT_OK(whole);
+  const geometry::PairIndex pairs = geometry::AllDirectedPairs(5);
+  auto on_device = ComputeTeacherReliabilityOnDevice(m.window.images, g, pairs, {});
+  ASSERT_OK(on_device);
+  ASSERT_EQ(on_device->checks.numel(), 5);
+  ASSERT_EQ(on_device->checks.scalar_type(), at::kDouble);
+  const at::Tensor c = on_device->checks;
+  TeacherReliability t = on_device->teacher;
+  ASSERT_OK(FinishTeacherReliability(
+      std::vector<double>(c.data_ptr<double>(), c.data_ptr<double>() + 5), &t));
+  EXPECT_EQ(t.teacher_valid, whole->teacher_valid);
+  EXPECT_FALSE(t.teacher_valid);
+  EXPECT_EQ(t.teacher_invalid_reason, whole->teacher_invalid_reason);
+  EXPECT_NE(t.teacher_invalid_reason.find("depth_conf has 1 values"), std::string::npos);
+  EXPECT_EQ(t.window_median_depth, whole->window_median_depth);
+  for (const auto& [name, term] : whole->NamedTerms()) {
+    bool found = false;
+    for (const auto& [other, value] : t.NamedTerms()) {
+      if (other != name) continue;
+      found = true;
+      EXPECT_TRUE(at::equal(value, term)) << name;
+    }
+    EXPECT_TRUE(found) << name;
+  }
+  EXPECT_TRUE(at::equal(t.w_pair, whole->w_pair));
+  EXPECT_TRUE(at::equal(t.c_img, whole->c_img));
+
+  g.intrinsics = g.intrinsics.clone();
+  g.intrinsics[2][1][1] = 0.0;
+  g.intrinsics[4][0][0] = kNaN;
+  EXPECT_THAT(ComputeTeacherReliability(m.window.images, g, {}).status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("fx of frame 4")));
+  auto deferred = ComputeTeacherReliabilityOnDevice(m.window.images, g, pairs, {});
+  ASSERT_OK(deferred);
+  EXPECT_EQ(deferred->checks[0].item<double>(), 2.0);
+  const at::Tensor d = deferred->checks;
+  EXPECT_THAT(FinishTeacherReliability(
+                  std::vector<double>(d.data_ptr<double>(), d.data_ptr<double>() + 5), &t),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("2 focal lengths non-finite")));
+  EXPECT_THAT(FinishTeacherReliability({0, 1, 0}, &t),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("3 checks, expected 5")));
+  EXPECT_THAT(ComputeTeacherReliabilityOnDevice(m.window.images, g, geometry::AllDirectedPairs(4),
+                                                {})
+                  .status(),
+              StatusIs(StatusCode::kInvalidArgument, HasSubstr("pairs must be")));
+}
+
 }  // namespace
 }  // namespace colon3r::reliability

@@ -73,6 +73,7 @@ struct Bench {
   std::unique_ptr<adaptation::StudentTrainer> student;
   adaptation::Teacher teacher;
   adaptation::ModelForward teacher_forward;  // FrozenForward of teacher.model
+  std::optional<adaptation::TeacherScorer> scorer;  // ScoreTeacher, graphed as the run says
   std::optional<training::TeacherGate> gate;
   int64_t student_bytes = 0, resident_bytes = 0;  // GPU memory after the student, + teacher
 };
@@ -100,6 +101,7 @@ Result<std::unique_ptr<Bench>> SetUp(const Flags& flags, config::Colon3rConfig& 
   b->student_bytes = CudaPeakAllocatedBytes();
   ASSIGN_OR_RETURN(b->teacher, adaptation::LoadTeacherWithState(b->run));
   if (b->teacher.model) b->teacher_forward = adaptation::FrozenForward(b->teacher.model, b->run);
+  b->scorer.emplace(adaptation::TeacherScorer::ForRun(b->run, "bench"));
   b->gate.emplace(b->run.gate);
   CudaSynchronize();
   b->resident_bytes = CudaPeakAllocatedBytes();
@@ -139,8 +141,7 @@ Result<adaptation::ReliabilityMap> TeacherSide(Bench& b, int64_t k,
   t = Clock::now();
   RECORD_USER_SCOPE("colon3r::teacher_reliability");
   ASSIGN_OR_RETURN(adaptation::ReliabilityMap map,
-                   adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
-                                            run.reliability, run.device));
+                   b.scorer->Score(*in.target, prediction));
   *score_ms = MsSince(t);
   phase_done();
   return map;
@@ -269,11 +270,14 @@ Status Report(const Flags& flags, const config::Colon3rConfig& config, const Ben
               run.device.is_cuda() ? CudaDeviceName().c_str() : "CPU", run.image_size,
               static_cast<long long>(run.source_microbatches), run.traits.target ? "1" : "no",
               updates, warmup, seconds);
+  const int64_t reliability_graphs = b.scorer ? b.scorer->graphs() : 0;
   std::printf("run.precision %s, activation checkpointing %s, batched source %s, "
-              "CUDA graphs %s\n\n",
+              "CUDA graphs %s (teacher reliability: %lld graph%s), cuDNN benchmark %s\n\n",
               config.run().precision().c_str(),
               config.run().activation_checkpointing() ? "on" : "off",
-              run.batch_source ? "on" : "off", run.cuda_graphs ? "on" : "off");
+              run.batch_source ? "on" : "off", run.cuda_graphs ? "on" : "off",
+              static_cast<long long>(reliability_graphs), reliability_graphs == 1 ? "" : "s",
+              CudnnBenchmarkEnabled() ? "on" : "off");
   std::printf("| phase | median ms | p90 ms |\n|---|---|---|\n");
   nlohmann::json j{{"mode", run.name},
                    {"device", run.device.is_cuda() ? CudaDeviceName() : "cpu"},
@@ -285,7 +289,9 @@ Status Report(const Flags& flags, const config::Colon3rConfig& config, const Ben
                    {"precision", config.run().precision()},
                    {"activation_checkpointing", config.run().activation_checkpointing()},
                    {"batch_source_microbatches", run.batch_source},
-                   {"cuda_graph_training", run.cuda_graphs}};
+                   {"cuda_graph_training", run.cuda_graphs},
+                   {"reliability_graphs", reliability_graphs},
+                   {"cudnn_benchmark", CudnnBenchmarkEnabled()}};
   const std::vector<std::pair<std::string, const std::vector<double>*>> rows = {
       {"teacher prediction", &phases.predict}, {"teacher reliability", &phases.score},
       {"student step", &phases.step}, {"gate + EMA", &phases.gate}, {"update", &phases.total}};

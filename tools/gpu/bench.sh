@@ -12,7 +12,10 @@
 #            picks variants (default: small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt;
 #            `small` runs with run.batch_source_microbatches, a *-seq variant without it, a
 #            *-graph variant with run.cuda_graph_training, a *-eagerloss one with its source
-#            losses eager (COLON3R_CUDA_GRAPH_SOURCE_LOSSES=off: the A/B); COLON3R_BENCH_TRACE=1
+#            losses eager (COLON3R_CUDA_GRAPH_SOURCE_LOSSES=off: the A/B), a *-eagerrel one with
+#            the teacher reliability eager (COLON3R_CUDA_GRAPH_RELIABILITY=off), *-bf16h the precision
+#            bf16-heads (the DPT heads under autocast too), *-cudnnb cuDNN's benchmark mode
+#            (COLON3R_CUDNN_BENCHMARK=on); COLON3R_BENCH_TRACE=1
 #            adds a Kineto trace of one more update per variant, summarised by
 #            tools/gpu/trace_summary.py);
 #   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the heads'
@@ -99,7 +102,11 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
       for variant in ${COLON3R_BENCH_UPDATES:-small small-bf16 vggt_1b vggt_1b-bf16 vggt_1b-bf16-ckpt}; do
         preset=${variant%%-*}
         ckpt=false; case "$variant" in *-ckpt*) ckpt=true ;; esac
-        precision=f32; case "$variant" in *-bf16*) precision=bf16 ;; esac
+        precision=f32
+        case "$variant" in *-bf16h*) precision=bf16-heads ;; *-bf16*) precision=bf16 ;; esac
+        # *-cudnnb*: cuDNN's benchmark mode (COLON3R_CUDNN_BENCHMARK: the convolutions' algorithms
+        # timed, not picked by heuristics): the A/B of the DPT heads' convolutions.
+        cudnn_benchmark=${COLON3R_CUDNN_BENCHMARK:-off}; case "$variant" in *-cudnnb*) cudnn_benchmark=on ;; esac
         # run.batch_source_microbatches: on for `small` (host-bound: a third of the operators),
         # off for vggt_1b (three times the source pass's activations) and for *-seq (the A/B).
         size=224; blocks=4; updates=$ITERS; batch=true
@@ -110,7 +117,10 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
         # The source losses in those graphs too (SourceObjectiveGraph) unless *-eagerloss or
         # switched off for the call (session.sh, after their GPU test failed).
         source_graphs=${COLON3R_CUDA_GRAPH_SOURCE_LOSSES:-on}; case "$variant" in *-eagerloss*) source_graphs=off ;; esac
-        [ "$graphs" = true ] || source_graphs=off  # nothing is graphed without run.cuda_graph_training
+        # The teacher reliability as one graph too (TeacherScorer) unless *-eagerrel or switched off.
+        rel_graphs=${COLON3R_CUDA_GRAPH_RELIABILITY:-on}; case "$variant" in *-eagerrel*) rel_graphs=off ;; esac
+        # Nothing is graphed without run.cuda_graph_training.
+        [ "$graphs" = true ] || { source_graphs=off; rel_graphs=off; }
         cat > "$D/$variant.pbtxt" <<CFG
 logging { level: "warn" }
 seed: 1
@@ -128,12 +138,13 @@ data {
 run { dir: "$D/run-$variant" device: "cuda" precision: "$precision" activation_checkpointing: $ckpt
   batch_source_microbatches: $batch cuda_graph_training: $graphs }
 CFG
-        echo "### $variant (run.precision $precision, activation checkpointing $ckpt, batched source $batch, CUDA graphs $graphs, source losses graphed $source_graphs)"
+        echo "### $variant (run.precision $precision, activation checkpointing $ckpt, batched source $batch, CUDA graphs $graphs, source losses graphed $source_graphs, reliability graphed $rel_graphs, cuDNN benchmark $cudnn_benchmark)"
         # A variant that fails (out of memory, a capture error) leaves the others their turn.
         # COLON3R_BENCH_TRACE=1: a Kineto trace of one more update, summarised (GPU busy share of
         # its span, kernel time per family: where a graph-replayed update's time goes).
         trace=(); [ "${COLON3R_BENCH_TRACE:-0}" = 1 ] && trace=(--trace "$D/trace-$variant.json")
-        COLON3R_CUDA_GRAPH_SOURCE_LOSSES=$source_graphs \
+        COLON3R_CUDA_GRAPH_SOURCE_LOSSES=$source_graphs COLON3R_CUDA_GRAPH_RELIABILITY=$rel_graphs \
+          COLON3R_CUDNN_BENCHMARK=$cudnn_benchmark \
           "$BIN" bench-update --config "$D/$variant.pbtxt" --random-theta0 --updates "$updates" \
           --warmup 2 --json "$R/bench-update-$variant.json" "${trace[@]}" |
           tee "$R/bench-update-$variant.md" || echo "gpu/bench: update variant $variant failed (rc $?)"

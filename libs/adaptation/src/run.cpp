@@ -135,6 +135,7 @@ Result<AdaptationRun> AdaptationRun::FromConfig(const config::Colon3rConfig& con
                                                           ? "run.device"
                                                           : "device"));
   ASSIGN_OR_RETURN(r.forward, TrainingForwardOptions(config, r.device));
+  if (r.device.is_cuda()) ApplyCudnnBenchmarkSwitch();
   r.batch_source = config.run().batch_source_microbatches();
   const bool graphs = config.run().cuda_graph_training();
   if (graphs && !r.device.is_cuda()) {
@@ -414,14 +415,16 @@ Result<model::VggtForwardOptions> TrainingForwardOptions(const config::Colon3rCo
   forward.activation_checkpointing = config.run().activation_checkpointing();
   const std::string& precision = config.run().precision();
   if (precision == "f32") return forward;
-  if (precision != "bf16") {
-    return InvalidArgumentError("run.precision = '" + precision + "': expected f32 or bf16");
+  if (precision != "bf16" && precision != "bf16-heads") {
+    return InvalidArgumentError("run.precision = '" + precision +
+                                "': expected f32, bf16 or bf16-heads");
   }
   if (!device.is_cuda()) {
-    return InvalidArgumentError("run.precision = 'bf16': needs a CUDA device (run.device is " +
-                                device.str() + ")");
+    return InvalidArgumentError("run.precision = '" + precision +
+                                "': needs a CUDA device (run.device is " + device.str() + ")");
   }
   forward.autocast_dtype = at::kBFloat16;
+  forward.autocast_dpt_heads = precision == "bf16-heads";
   return forward;
 }
 

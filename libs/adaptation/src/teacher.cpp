@@ -2,8 +2,13 @@
 
 #include <c10/core/GradMode.h>
 
+#include <utility>
+
 #include "colon3r/adaptation/run.hpp"
+#include "colon3r/core/logging.hpp"
+#include "colon3r/core/switches.hpp"
 #include "colon3r/reliability/reliability.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 #include "colon3r/tensor/upload.hpp"
 #include "colon3r/training/ema.hpp"
 
@@ -39,45 +44,205 @@ Result<TeacherPrediction> PredictTeacher(const ModelForward& forward,
   return p;
 }
 
+namespace {
+
+ProcessSwitch g_reliability_graphs{"COLON3R_CUDA_GRAPH_RELIABILITY", /*unset=*/true};
+
+// What ScoreTeacher scores: the prediction's geometry and the window's images on the device.
+struct WindowGeometryOnDevice {
+  reliability::WindowGeometry geometry;
+  at::Tensor images;
+};
+
+WindowGeometryOnDevice TeacherGeometry(const data::WindowTensors& window,
+                                       const TeacherPrediction& prediction, TargetCamera camera,
+                                       const at::Device& device) {
+  WindowGeometryOnDevice g;
+  g.geometry.depth = UploadAsync(prediction.depth, device);
+  g.geometry.depth_conf = UploadAsync(prediction.depth_conf, device);
+  g.geometry.extrinsics = UploadAsync(prediction.extrinsics, device);
+  g.geometry.intrinsics = camera == TargetCamera::kCalibrated
+                              ? UploadAsync(window.intrinsics, device)
+                              : UploadAsync(prediction.intrinsics, device);
+  g.images = UploadAsync(window.images, device);
+  return g;
+}
+
+// C_geo's first clause (METHOD.md §5): a teacher with non-finite or non-positive outputs (e.g. a
+// collapsed field of view early in training) supervises nothing (w = 0): 0-dim bool, unread.
+at::Tensor TeacherOutputsFinite(const reliability::WindowGeometry& geometry) {
+  const at::Tensor& k = geometry.intrinsics;
+  return at::stack({at::isfinite(geometry.depth).all(), (geometry.depth > 0).all(),
+                    at::isfinite(geometry.extrinsics).all(), at::isfinite(k).all(),
+                    (k.select(-1, 0).select(-1, 0) > 0).all(),
+                    (k.select(-1, 1).select(-1, 1) > 0).all()})
+      .all();
+}
+
+ReliabilityMap UnusableTeacherMap(const at::Tensor& depth) {
+  ReliabilityMap map;
+  map.frames = depth.size(0);
+  map.height = depth.size(1);
+  map.width = depth.size(2);
+  map.usable = false;
+  map.unusable_reason = "teacher output not finite or not positive";
+  return map;
+}
+
+void StampMap(const TeacherPrediction& prediction, ReliabilityMap* map) {
+  map->update = prediction.update;
+  map->window_index = prediction.window_index;
+  map->teacher_version = prediction.teacher_version;
+  map->weights_update = prediction.weights_update;
+}
+
+}  // namespace
+
 Result<ReliabilityMap> ScoreTeacher(const data::WindowTensors& window,
                                     const TeacherPrediction& prediction, TargetCamera camera,
                                     const reliability::ReliabilityOptions& options,
                                     const at::Device& device) {
   c10::NoGradGuard no_grad;
-  reliability::WindowGeometry geometry;
-  geometry.depth = UploadAsync(prediction.depth, device);
-  geometry.depth_conf = UploadAsync(prediction.depth_conf, device);
-  geometry.extrinsics = UploadAsync(prediction.extrinsics, device);
-  geometry.intrinsics = camera == TargetCamera::kCalibrated
-                            ? UploadAsync(window.intrinsics, device)
-                            : UploadAsync(prediction.intrinsics, device);
-  // C_geo's first clause (METHOD.md §5): a teacher with non-finite or non-positive outputs
-  // (e.g. a collapsed field of view early in training) supervises nothing: w = 0. One read.
-  const at::Tensor& k = geometry.intrinsics;
-  const bool finite =
-      at::stack({at::isfinite(geometry.depth).all(), (geometry.depth > 0).all(),
-                 at::isfinite(geometry.extrinsics).all(), at::isfinite(k).all(),
-                 (k.select(-1, 0).select(-1, 0) > 0).all(),
-                 (k.select(-1, 1).select(-1, 1) > 0).all()})
-          .all()
-          .item<bool>();
+  const WindowGeometryOnDevice g = TeacherGeometry(window, prediction, camera, device);
+  // One read: whether the teacher's outputs can be scored (TeacherOutputsFinite).
   ReliabilityMap map;
-  if (finite) {
+  if (TeacherOutputsFinite(g.geometry).item<bool>()) {
     ASSIGN_OR_RETURN(const reliability::TeacherReliability tr,
-                     reliability::ComputeTeacherReliability(UploadAsync(window.images, device),
-                                                            geometry, options));
+                     reliability::ComputeTeacherReliability(g.images, g.geometry, options));
     map = ReliabilityMap::FromTeacher(tr);
   } else {
-    map.frames = geometry.depth.size(0);
-    map.height = geometry.depth.size(1);
-    map.width = geometry.depth.size(2);
-    map.usable = false;
-    map.unusable_reason = "teacher output not finite or not positive";
+    map = UnusableTeacherMap(g.geometry.depth);
   }
-  map.update = prediction.update;
-  map.window_index = prediction.window_index;
-  map.teacher_version = prediction.teacher_version;
-  map.weights_update = prediction.weights_update;
+  StampMap(prediction, &map);
+  return map;
+}
+
+bool ReliabilityGraphsEnabled() { return g_reliability_graphs.Enabled(); }
+
+// One window shape's scoring as a CUDA graph: the inputs it reads (copied in before each
+// replay), the pairs (made once), and its outputs, overwritten by each replay.
+struct TeacherScorer::Graph {
+  CudaGraph graph;
+  WindowGeometryOnDevice in;
+  geometry::PairIndex pairs;
+  reliability::TeacherReliability teacher;
+  at::Tensor stats;  // float64 [6]: TeacherOutputsFinite, then TeacherReliabilityOnDevice::checks
+
+  Status Body(const reliability::ReliabilityOptions& options) {
+    ASSIGN_OR_RETURN(reliability::TeacherReliabilityOnDevice out,
+                     reliability::ComputeTeacherReliabilityOnDevice(in.images, in.geometry, pairs,
+                                                                    options));
+    teacher = std::move(out.teacher);
+    stats = at::cat({TeacherOutputsFinite(in.geometry).to(at::kDouble).view({1}), out.checks});
+    return OkStatus();
+  }
+};
+
+namespace {
+
+// The shapes and dtypes a graph of TeacherScorer is captured for.
+std::vector<int64_t> ShapeKey(const WindowGeometryOnDevice& g) {
+  std::vector<int64_t> key;
+  for (const at::Tensor* t : {&g.images, &g.geometry.depth, &g.geometry.depth_conf,
+                              &g.geometry.extrinsics, &g.geometry.intrinsics}) {
+    key.push_back(t->defined() ? t->dim() : -1);
+    if (!t->defined()) continue;
+    for (const int64_t d : t->sizes()) key.push_back(d);
+    key.push_back(static_cast<int64_t>(t->scalar_type()));
+  }
+  return key;
+}
+
+// `t`'s own copy (a graph output is overwritten by the next replay); undefined stays undefined.
+at::Tensor Own(const at::Tensor& t) { return t.defined() ? t.clone() : t; }
+
+}  // namespace
+
+TeacherScorer::TeacherScorer(reliability::ReliabilityOptions options, TargetCamera camera,
+                             at::Device device, bool graphs, std::string log_name)
+    : options_(std::move(options)),
+      camera_(camera),
+      device_(device),
+      graphs_enabled_(graphs && device.is_cuda() && ReliabilityGraphsEnabled()),
+      log_name_(std::move(log_name)) {}
+TeacherScorer TeacherScorer::ForRun(const AdaptationRun& run, std::string log_name) {
+  return TeacherScorer(run.reliability, run.target_camera, run.device, run.cuda_graphs,
+                       std::move(log_name));
+}
+TeacherScorer::~TeacherScorer() = default;
+TeacherScorer::TeacherScorer(TeacherScorer&&) noexcept = default;
+TeacherScorer& TeacherScorer::operator=(TeacherScorer&&) noexcept = default;
+
+int64_t TeacherScorer::graphs() const {
+  int64_t n = 0;
+  for (const auto& [key, graph] : graphs_) n += graph != nullptr ? 1 : 0;
+  return n;
+}
+
+Result<ReliabilityMap> TeacherScorer::Score(const data::WindowTensors& window,
+                                            const TeacherPrediction& prediction) {
+  if (!graphs_enabled_) return ScoreTeacher(window, prediction, camera_, options_, device_);
+  c10::NoGradGuard no_grad;
+  WindowGeometryOnDevice g = TeacherGeometry(window, prediction, camera_, device_);
+  const at::Tensor& depth = g.geometry.depth;
+  if (!depth.defined() || depth.dim() != 3 || depth.size(0) < 2) {
+    return ScoreTeacher(window, prediction, camera_, options_, device_);  // its error
+  }
+  const std::vector<int64_t> key = ShapeKey(g);
+  auto found = graphs_.find(key);
+  if (found == graphs_.end()) {
+    auto graph = std::make_unique<Graph>();
+    // The first window is the warm-up's input, in the graph's own tensors.
+    graph->in.images = Own(g.images);
+    graph->in.geometry.depth = Own(g.geometry.depth);
+    graph->in.geometry.depth_conf = Own(g.geometry.depth_conf);
+    graph->in.geometry.extrinsics = Own(g.geometry.extrinsics);
+    graph->in.geometry.intrinsics = Own(g.geometry.intrinsics);
+    graph->pairs = geometry::AllDirectedPairs(depth.size(0));
+    graph->pairs.src = graph->pairs.src.to(device_);
+    graph->pairs.dst = graph->pairs.dst.to(device_);
+    Graph* self = graph.get();
+    const Status captured =
+        graph->graph.Capture([self, this]() { return self->Body(options_); }, /*warmup=*/2);
+    if (!captured.ok()) {
+      GetLogger(log_name_)->warn(
+          "teacher reliability of {} frames of {}x{}: no CUDA graph ({}); scored eagerly",
+          depth.size(0), depth.size(2), depth.size(1), captured.message());
+      graph.reset();
+    }
+    found = graphs_.emplace(key, std::move(graph)).first;
+  }
+  Graph* graph = found->second.get();
+  if (graph == nullptr) return ScoreTeacher(window, prediction, camera_, options_, device_);
+  try {
+    for (auto [into, from] : {std::pair{&graph->in.images, &g.images},
+                              {&graph->in.geometry.depth, &g.geometry.depth},
+                              {&graph->in.geometry.depth_conf, &g.geometry.depth_conf},
+                              {&graph->in.geometry.extrinsics, &g.geometry.extrinsics},
+                              {&graph->in.geometry.intrinsics, &g.geometry.intrinsics}}) {
+      if (into->defined()) into->copy_(*from);
+    }
+  } catch (const c10::Error& e) {
+    return InternalError(std::string("TeacherScorer: input copy failed: ") +
+                         e.what_without_backtrace());
+  }
+  RETURN_IF_ERROR(graph->graph.Replay());
+  const at::Tensor stats = graph->stats.cpu();  // the one read
+  const double* v = stats.data_ptr<double>();
+  ReliabilityMap map;
+  if (v[0] == 0) {
+    map = UnusableTeacherMap(depth);
+  } else {
+    reliability::TeacherReliability t = graph->teacher;
+    for (at::Tensor* owned : {&t.pixels, &t.transferred_depth, &t.mask, &t.w_pix, &t.w_pair,
+                              &t.h_pair, &t.c_img, &t.exposed_fraction, &t.laplacian_variance}) {
+      *owned = Own(*owned);
+    }
+    RETURN_IF_ERROR(
+        reliability::FinishTeacherReliability(std::vector<double>(v + 1, v + 6), &t));
+    map = ReliabilityMap::FromTeacher(t);
+  }
+  StampMap(prediction, &map);
   return map;
 }
 

@@ -205,8 +205,11 @@ std::vector<FieldViolation> ValidateConfig(const config::Colon3rConfig& c) {
           "must be in [0, 1] (a mean reliability weight)");
   require(a.gate().tau_scale() >= 0, "adaptation.gate.tau_scale", "must be >= 0");
   require(IsDeviceName(c.run().device(), false), "run.device", "must be cpu, cuda or cuda:N (N <= 63)");
-  require(c.run().precision() == "f32" || c.run().precision() == "bf16", "run.precision",
-          "must be f32 or bf16 (bf16: CUDA autocast of the aggregator)");
+  require(c.run().precision() == "f32" || c.run().precision() == "bf16" ||
+              c.run().precision() == "bf16-heads",
+          "run.precision",
+          "must be f32, bf16 (CUDA autocast of the aggregator) or bf16-heads (and of the DPT "
+          "heads)");
   const auto& r = c.reliability();
   require(r.beta() >= 0 && r.beta() <= 1, "reliability.beta", "must be in [0, 1]");
   require(r.rho_min() > 0, "reliability.rho_min", "must be > 0");

@@ -48,8 +48,10 @@ constexpr int kConvergenceCheckEvery = 5;
 // ---------------------------------------------------------------------------------------------
 // Pinhole
 
-Result<PinholeCameras> PinholeCameras::Create(at::Tensor intrinsics, int64_t width,
-                                              int64_t height) {
+namespace {
+
+// PinholeCameras::Create's host checks: K's shape and dtype, the image size.
+Status CheckPinholeArguments(const at::Tensor& intrinsics, int64_t width, int64_t height) {
   if (!intrinsics.defined() || intrinsics.dim() != 3 || intrinsics.size(1) != 3 ||
       intrinsics.size(2) != 3) {
     return InvalidArgumentError("intrinsics: expected [S,3,3], got " + ShapeString(intrinsics));
@@ -62,17 +64,36 @@ Result<PinholeCameras> PinholeCameras::Create(at::Tensor intrinsics, int64_t wid
     return InvalidArgumentError("image size: expected width > 0 and height > 0, got " +
                                 std::to_string(width) + "x" + std::to_string(height));
   }
+  return OkStatus();
+}
+
+at::Tensor BadFocal(const at::Tensor& f) { return (~(f > 0)) | (~at::isfinite(f)); }
+
+}  // namespace
+
+Result<PinholeCameras> PinholeCameras::CreateUnread(at::Tensor intrinsics, int64_t width,
+                                                    int64_t height, at::Tensor* bad_focal) {
+  RETURN_IF_ERROR(CheckPinholeArguments(intrinsics, width, height));
+  c10::NoGradGuard no_grad;
+  *bad_focal = at::cat({BadFocal(intrinsics.select(1, 0).select(1, 0)),
+                        BadFocal(intrinsics.select(1, 1).select(1, 1))})
+                   .sum();
+  return PinholeCameras(std::move(intrinsics), width, height);
+}
+
+Result<PinholeCameras> PinholeCameras::Create(at::Tensor intrinsics, int64_t width,
+                                              int64_t height) {
+  RETURN_IF_ERROR(CheckPinholeArguments(intrinsics, width, height));
   c10::NoGradGuard no_grad;
   const at::Tensor fx = intrinsics.select(1, 0).select(1, 0);
   const at::Tensor fy = intrinsics.select(1, 1).select(1, 1);
-  const auto bad_of = [](const at::Tensor& f) { return (~(f > 0)) | (~at::isfinite(f)); };
   // One device read when both are valid (the usual case; was one per focal length), the frame
   // and value only for an error.
-  if (!at::stack({bad_of(fx), bad_of(fy)}).any().item<bool>()) {
+  if (!at::stack({BadFocal(fx), BadFocal(fy)}).any().item<bool>()) {
     return PinholeCameras(std::move(intrinsics), width, height);
   }
   for (const auto& [name, f] : {std::pair<const char*, at::Tensor>{"fx", fx}, {"fy", fy}}) {
-    const at::Tensor bad = bad_of(f);
+    const at::Tensor bad = BadFocal(f);
     if (bad.any().item<bool>()) {
       const int64_t frame = bad.to(at::kLong).argmax().item<int64_t>();
       return InvalidArgumentError(std::string("intrinsics: ") + name + " of frame " +

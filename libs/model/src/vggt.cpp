@@ -179,11 +179,18 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
     const at::ScalarType camera_dtype = ParameterDtype(*camera_head_);
     out.aggregated_tokens_last = aggregated.layers.back().to(camera_dtype);
     // One conversion of the kept layers when both DPT heads share a dtype (the bf16 originals
-    // are released), else one per head below.
+    // are released), else one per head below. DPT heads under autocast take them in the weights'
+    // dtype too: the layer norm first (float32 under autocast), its output cast for the
+    // projections.
     const at::ScalarType depth_dtype = ParameterDtype(*depth_head_);
-    if (ParameterDtype(*point_head_) == depth_dtype) {
-      aggregated.layers = LayersIn(aggregated.layers, depth_dtype);
-    }
+    const at::ScalarType point_dtype = ParameterDtype(*point_head_);
+    if (point_dtype == depth_dtype) aggregated.layers = LayersIn(aggregated.layers, depth_dtype);
+    // Autocast is per thread: entered inside each head's task (RunConcurrently).
+    const auto dpt_region = [&](std::optional<AutocastRegion>* region) {
+      if (autocast && options.autocast_dpt_heads) {
+        region->emplace(at::kCUDA, true, *options.autocast_dtype);
+      }
+    };
     auto camera = [&] {
       out.pose_enc_list =
           camera_head_->Forward(out.aggregated_tokens_last, options.camera_iterations);
@@ -194,15 +201,18 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
       out.intrinsics = std::move(intrinsics);
     };
     auto depth = [&] {
+      std::optional<AutocastRegion> region;
+      dpt_region(&region);
       DptOutput d = depth_head_->Forward(LayersIn(aggregated.layers, depth_dtype), height, width,
                                          aggregated.patch_start_idx);
       out.depth = std::move(d.values);
       out.depth_conf = std::move(d.confidence);
     };
     auto points = [&] {
-      DptOutput p =
-          point_head_->Forward(LayersIn(aggregated.layers, ParameterDtype(*point_head_)), height,
-                               width, aggregated.patch_start_idx);
+      std::optional<AutocastRegion> region;
+      dpt_region(&region);
+      DptOutput p = point_head_->Forward(LayersIn(aggregated.layers, point_dtype), height, width,
+                                         aggregated.patch_start_idx);
       out.world_points = std::move(p.values);
       out.world_points_conf = std::move(p.confidence);
     };

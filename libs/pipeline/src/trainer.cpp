@@ -237,6 +237,7 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
   const std::shared_ptr<Vggt> teacher_model = loaded_teacher.model;
   const adaptation::ModelForward teacher_forward =
       teacher_model ? adaptation::FrozenForward(teacher_model, run) : adaptation::ModelForward();
+  adaptation::TeacherScorer scorer = adaptation::TeacherScorer::ForRun(run, "adapt");
   adaptation::TeacherState& teacher = loaded_teacher.state;
   training::TeacherGate gate(run.gate);
 
@@ -286,8 +287,7 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
                        adaptation::PredictTeacher(teacher_forward, *in.target, run.device, k,
                                                   in.target_index, teacher.version(),
                                                   teacher.weights_update()));
-      ASSIGN_OR_RETURN(map, adaptation::ScoreTeacher(*in.target, prediction, run.target_camera,
-                                                     run.reliability, run.device));
+      ASSIGN_OR_RETURN(map, scorer.Score(*in.target, prediction));
       in.reliability = &map;
     }
     ASSIGN_OR_RETURN(const adaptation::GateStats stats, student->Step(in));

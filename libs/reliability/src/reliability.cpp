@@ -35,9 +35,11 @@ void AppendReason(std::string* reasons, const std::string& reason) {
 
 // Input checks of ComputeTeacherReliability; returns the camera to use (`owned` keeps a pinhole
 // model built from intrinsics alive).
+// With `bad_focal`, the intrinsics' focal lengths are not read but counted into it (0 with a
+// camera model).
 Result<const geometry::CameraModel*> CheckTeacherInputs(
     const std::string& where, const at::Tensor& images, const WindowGeometry& teacher,
-    std::unique_ptr<geometry::PinholeCameras>* owned) {
+    std::unique_ptr<geometry::PinholeCameras>* owned, at::Tensor* bad_focal) {
   const at::Tensor& depth = teacher.depth;
   if (!depth.defined() || depth.dim() != 3 || depth.size(0) < 2 || depth.size(1) < 3 ||
       depth.size(2) < 3) {
@@ -74,6 +76,7 @@ Result<const geometry::CameraModel*> CheckTeacherInputs(
                                   " frames, expected S=" + std::to_string(s) +
                                   " (from teacher depth)");
     }
+    if (bad_focal != nullptr) *bad_focal = at::zeros({}, depth.options().dtype(at::kLong));
     return teacher.camera.get();
   }
   if (!teacher.intrinsics.defined()) {
@@ -83,43 +86,41 @@ Result<const geometry::CameraModel*> CheckTeacherInputs(
   }
   RETURN_IF_ERROR(internal::CheckFloatTensor(where, teacher.intrinsics, "teacher intrinsics",
                                              {s, 3, 3}, "[S,3,3]", "(S from teacher depth)"));
-  auto pinhole =
-      geometry::PinholeCameras::Create(teacher.intrinsics.detach().to(depth.options()), w, h);
+  at::Tensor k = teacher.intrinsics.detach().to(depth.options());
+  auto pinhole = bad_focal != nullptr
+                     ? geometry::PinholeCameras::CreateUnread(std::move(k), w, h, bad_focal)
+                     : geometry::PinholeCameras::Create(std::move(k), w, h);
   if (!pinhole.ok()) return pinhole.status().WithContext(where + ": teacher");
   *owned = std::make_unique<geometry::PinholeCameras>(std::move(pinhole).value());
   return owned->get();
 }
 
-// The window's median valid teacher depth and "every teacher output is finite and > 0" (C_geo)
-// with the reason when not, in one device read (was two: the median, then the three counts).
-struct WindowChecks {
-  double median_depth = 0;
-  std::string invalid_reason;  // "" when every output is valid
-};
-
-WindowChecks ReadWindowChecks(const at::Tensor& depth, const at::Tensor& depth_ok,
-                              const at::Tensor& conf, const at::Tensor& extrinsics) {
+// The window's median valid teacher depth and what "every teacher output is finite and > 0"
+// (C_geo) needs, on the device: float64 [4] = the median, then the depth, confidence and
+// extrinsics entries non-finite or <= 0 (float64 holds the counts exactly, < 2^53).
+at::Tensor WindowChecks(const at::Tensor& depth, const at::Tensor& depth_ok, const at::Tensor& conf,
+                        const at::Tensor& extrinsics) {
   const at::Device device = depth_ok.device();
   const at::Tensor median =
       at::nanmedian(at::where(depth_ok, depth, at::full_like(depth, kNaN)).reshape({-1}));
   const at::Tensor bad_conf_count =
       conf.defined() ? (~(at::isfinite(conf) & (conf > 0))).sum().to(device)
                      : at::zeros({}, depth_ok.options().dtype(at::kLong));
-  // float64 holds the counts exactly (< 2^53) beside the median.
-  const at::Tensor values =
-      at::stack({median.to(at::kDouble), (~depth_ok).sum().to(at::kDouble),
-                 bad_conf_count.to(at::kDouble),
-                 (~at::isfinite(extrinsics.to(device))).sum().to(at::kDouble)})
-          .cpu();
-  const double* v = values.data_ptr<double>();
-  WindowChecks out;
-  out.median_depth = v[0];
-  std::string& reasons = out.invalid_reason;
+  return at::stack({median.to(at::kDouble), (~depth_ok).sum().to(at::kDouble),
+                    bad_conf_count.to(at::kDouble),
+                    (~at::isfinite(extrinsics.to(device))).sum().to(at::kDouble)});
+}
+
+// The window fields of `out` from the host values of WindowChecks.
+void ApplyWindowChecks(const double* v, TeacherReliability* out) {
+  out->window_median_depth = v[0];
+  std::string& reasons = out->teacher_invalid_reason;
+  reasons.clear();
   const auto bad_depth = static_cast<int64_t>(v[1]), bad_conf = static_cast<int64_t>(v[2]);
   const auto bad_pose = static_cast<int64_t>(v[3]);
   if (bad_depth > 0) {
     AppendReason(&reasons, "teacher depth has " + std::to_string(bad_depth) + " of " +
-                               std::to_string(depth_ok.numel()) +
+                               std::to_string(out->frames * out->height * out->width) +
                                " values non-finite or non-positive");
   }
   if (bad_conf > 0) {
@@ -130,7 +131,7 @@ WindowChecks ReadWindowChecks(const at::Tensor& depth, const at::Tensor& depth_o
     AppendReason(&reasons,
                  "teacher extrinsics have " + std::to_string(bad_pose) + " non-finite entries");
   }
-  return out;
+  out->teacher_valid = reasons.empty();
 }
 
 }  // namespace
@@ -151,14 +152,31 @@ NamedTensors Reliability::NamedTerms() const {
   return terms;
 }
 
-Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
-                                                     const WindowGeometry& teacher,
-                                                     const ReliabilityOptions& options) {
-  const std::string where = "ComputeTeacherReliability";
+namespace {
+
+// Both ComputeTeacherReliability*: the terms on the device and the checks [5] (bad focal lengths,
+// then WindowChecks) for `pairs` on the depth's device; `defer_focal`: the focal lengths are
+// counted, not read.
+Result<TeacherReliabilityOnDevice> TeacherOnDevice(const std::string& where,
+                                                   const at::Tensor& images,
+                                                   const WindowGeometry& teacher,
+                                                   const geometry::PairIndex& pairs,
+                                                   const ReliabilityOptions& options,
+                                                   bool defer_focal) {
   RETURN_IF_ERROR(options.Validate().WithContext(where));
   std::unique_ptr<geometry::PinholeCameras> owned_camera;
+  at::Tensor bad_focal;
   ASSIGN_OR_RETURN(const geometry::CameraModel* camera,
-                   CheckTeacherInputs(where, images, teacher, &owned_camera));
+                   CheckTeacherInputs(where, images, teacher, &owned_camera,
+                                      defer_focal ? &bad_focal : nullptr));
+  const int64_t frames = teacher.depth.size(0);
+  if (!pairs.src.defined() || pairs.src.dim() != 1 || pairs.src.size(0) != frames * (frames - 1) ||
+      !pairs.dst.defined() || pairs.dst.sizes() != pairs.src.sizes() ||
+      pairs.src.device() != teacher.depth.device() || pairs.dst.device() != pairs.src.device()) {
+    return InvalidArgumentError(where + ": pairs must be geometry::AllDirectedPairs(" +
+                                std::to_string(frames) + ") on " +
+                                teacher.depth.device().str() + " (the teacher depth's device)");
+  }
 
   c10::NoGradGuard no_grad;
   const at::Tensor depth = teacher.depth.detach();
@@ -169,7 +187,8 @@ Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
   const at::Tensor conf =
       teacher.depth_conf.defined() ? teacher.depth_conf.detach().to(opts) : at::Tensor();
 
-  TeacherReliability out;
+  TeacherReliabilityOnDevice result;
+  TeacherReliability& out = result.teacher;
   out.frames = s;
   out.height = h;
   out.width = w;
@@ -186,9 +205,7 @@ Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
   in.points = geometry::DepthToCameraPoints(
       at::where(in.depth_ok, depth, at::full_like(depth, kNaN)), *camera);  // [S,H,W,3]
   in.normals = internal::SurfaceNormals(in.points);
-  in.pairs = geometry::AllDirectedPairs(s);
-  in.pairs.src = UploadAsync(in.pairs.src, opts.device());
-  in.pairs.dst = UploadAsync(in.pairs.dst, opts.device());
+  in.pairs = pairs;
   in.relative = geometry::RelativePose(extrinsics.index_select(0, in.pairs.src),
                                        extrinsics.index_select(0, in.pairs.dst));
   in.camera = camera;
@@ -237,17 +254,57 @@ Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
   out.exposed_fraction = quality.exposed_fraction;
   out.laplacian_variance = quality.laplacian_variance;
   out.c_img = quality.c_img;
-  WindowChecks checks = ReadWindowChecks(depth, depth_ok, conf, extrinsics);
-  out.window_median_depth = checks.median_depth;
-  out.teacher_invalid_reason = std::move(checks.invalid_reason);
-  out.teacher_valid = out.teacher_invalid_reason.empty();
+  const at::Tensor focal_check = defer_focal ? bad_focal.to(at::kDouble).view({1})
+                                             : at::zeros({1}, opts.dtype(at::kDouble));
+  result.checks = at::cat({focal_check, WindowChecks(depth, depth_ok, conf, extrinsics)});
 
   out.pixels = terms->pixels;
   out.transferred_depth = terms->transferred_depth;
   out.target_depth = terms->target_depth;
   out.mask = m;
   out.pairs = in.pairs;
-  return out;
+  return result;
+}
+
+}  // namespace
+
+Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
+                                                     const WindowGeometry& teacher,
+                                                     const ReliabilityOptions& options) {
+  const std::string where = "ComputeTeacherReliability";
+  const at::Tensor& depth = teacher.depth;
+  geometry::PairIndex pairs;
+  if (depth.defined() && depth.dim() == 3 && depth.size(0) >= 2) {
+    pairs = geometry::AllDirectedPairs(depth.size(0));
+    pairs.src = UploadAsync(pairs.src, depth.device());
+    pairs.dst = UploadAsync(pairs.dst, depth.device());
+  }
+  ASSIGN_OR_RETURN(TeacherReliabilityOnDevice on_device,
+                   TeacherOnDevice(where, images, teacher, pairs, options, /*defer_focal=*/false));
+  const at::Tensor checks = on_device.checks.cpu();
+  ApplyWindowChecks(checks.data_ptr<double>() + 1, &on_device.teacher);
+  return std::move(on_device.teacher);
+}
+
+Result<TeacherReliabilityOnDevice> ComputeTeacherReliabilityOnDevice(
+    const at::Tensor& images, const WindowGeometry& teacher, const geometry::PairIndex& pairs,
+    const ReliabilityOptions& options) {
+  return TeacherOnDevice("ComputeTeacherReliabilityOnDevice", images, teacher, pairs, options,
+                         /*defer_focal=*/true);
+}
+
+Status FinishTeacherReliability(const std::vector<double>& checks, TeacherReliability* teacher) {
+  if (checks.size() != 5) {
+    return InvalidArgumentError("FinishTeacherReliability: " + std::to_string(checks.size()) +
+                                " checks, expected 5 (TeacherReliabilityOnDevice::checks)");
+  }
+  if (checks[0] != 0) {
+    return InvalidArgumentError("ComputeTeacherReliabilityOnDevice: teacher intrinsics have " +
+                                std::to_string(static_cast<int64_t>(checks[0])) +
+                                " focal lengths non-finite or <= 0, expected every fx, fy > 0");
+  }
+  ApplyWindowChecks(checks.data() + 1, teacher);
+  return OkStatus();
 }
 
 Result<DeviceCombination> CombineOnDevice(const TeacherReliability& teacher,

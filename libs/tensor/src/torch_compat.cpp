@@ -21,6 +21,8 @@
 
 #include <cmath>
 
+#include "colon3r/core/switches.hpp"
+
 namespace colon3r {
 
 std::string TorchVersionString() {
@@ -35,6 +37,18 @@ void ManualSeedCpu(uint64_t seed) {
 }
 
 bool CudaAvailable() { return at::hasCUDA(); }
+
+namespace {
+ProcessSwitch g_cudnn_benchmark{"COLON3R_CUDNN_BENCHMARK", /*unset=*/false};
+}  // namespace
+
+bool ApplyCudnnBenchmarkSwitch() {
+  const bool on = g_cudnn_benchmark.Enabled();
+  at::globalContext().setBenchmarkCuDNN(on);
+  return on;
+}
+
+bool CudnnBenchmarkEnabled() { return at::globalContext().benchmarkCuDNN(); }
 
 ExactConvolutionsScope::ExactConvolutionsScope()
     : previous_tf32_(at::globalContext().allowTF32CuDNN()),

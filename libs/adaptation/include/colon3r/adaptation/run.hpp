@@ -148,7 +148,7 @@ Result<training::VggtBatch> SourceTargets(const std::vector<const data::WindowTe
 bool SameWindowShapes(const std::vector<const data::WindowTensors*>& windows);
 
 // The forward options of run.precision on `device`: InvalidArgument naming run.precision for
-// another value or bf16 on the CPU.
+// another value or bf16 / bf16-heads on the CPU.
 Result<model::VggtForwardOptions> TrainingForwardOptions(const config::Colon3rConfig& config,
                                                          const at::Device& device);
 

@@ -8,8 +8,10 @@
 #include <ATen/ATen.h>
 
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "colon3r/adaptation/mode.hpp"
 #include "colon3r/adaptation/records.hpp"
@@ -46,6 +48,42 @@ Result<ReliabilityMap> ScoreTeacher(const data::WindowTensors& window,
                                     const TeacherPrediction& prediction, TargetCamera camera,
                                     const reliability::ReliabilityOptions& options,
                                     const at::Device& device);
+
+// Whether run.cuda_graph_training also captures the teacher reliability (TeacherScorer):
+// COLON3R_CUDA_GRAPH_RELIABILITY=off / 0 keeps it eager (a failed GPU test, an A/B).
+bool ReliabilityGraphsEnabled();
+
+// ScoreTeacher for one run (its reliability options, target camera and device), with the scoring
+// of each window shape captured as one CUDA graph when `graphs` (and the device is CUDA): its
+// ~390 eager operators, their launch gaps and 4 device reads become one replay and one read of
+// the checks. The maps are those of ScoreTeacher (to float rounding: the same kernels) and own
+// their tensors (copies of the graph's outputs, valid after the next Score). A shape whose
+// capture fails is logged (warning, logger `log_name`) and scored eagerly from then on. The graph
+// keeps the reliability's working set of its shape (the pixel terms of P = S(S-1) pairs).
+class TeacherScorer {
+ public:
+  TeacherScorer(reliability::ReliabilityOptions options, TargetCamera camera, at::Device device,
+                bool graphs, std::string log_name);
+  // The run's options, camera and device, with graphs under run.cuda_graph_training.
+  static TeacherScorer ForRun(const AdaptationRun& run, std::string log_name);
+  ~TeacherScorer();
+  TeacherScorer(TeacherScorer&&) noexcept;
+  TeacherScorer& operator=(TeacherScorer&&) noexcept;
+
+  Result<ReliabilityMap> Score(const data::WindowTensors& window,
+                               const TeacherPrediction& prediction);
+  // How many window shapes are scored by a captured graph (0: all eager).
+  int64_t graphs() const;
+
+ private:
+  struct Graph;
+  reliability::ReliabilityOptions options_;
+  TargetCamera camera_;
+  at::Device device_;
+  bool graphs_enabled_;
+  std::string log_name_;
+  std::map<std::vector<int64_t>, std::unique_ptr<Graph>> graphs_;  // null: capture failed
+};
 
 // The teacher's trainable tensors (LoRA + heads) and their version. `tensors` are the tensors the
 // state updates in place: a teacher model's own parameters, or a shadow copy.

@@ -44,6 +44,11 @@ class PinholeCameras final : public CameraModel {
  public:
   // InvalidArgument when K is not [S,3,3] or a focal length is not > 0.
   static Result<PinholeCameras> Create(at::Tensor intrinsics, int64_t width, int64_t height);
+  // Create without reading the device (for a CUDA graph): the shape, dtype and size checks only;
+  // *bad_focal = the count of focal lengths non-finite or <= 0 (0-dim int64 on K's device), for
+  // the caller to read with its other values and refuse the cameras when it is not 0.
+  static Result<PinholeCameras> CreateUnread(at::Tensor intrinsics, int64_t width, int64_t height,
+                                             at::Tensor* bad_focal);
   std::string Name() const override { return "pinhole"; }
   int64_t width() const override { return width_; }
   int64_t height() const override { return height_; }

@@ -53,6 +53,11 @@ struct VggtForwardOptions {
   // parameters' dtype (float32). Needs the model on CUDA; nullopt = everything in the parameters'
   // dtype.
   std::optional<at::ScalarType> autocast_dtype;
+  // With autocast_dtype: the two DPT heads under autocast too (their convolutions, upsampling
+  // and element-wise work in that dtype; outputs float32), the camera head still float32. Not
+  // the official numerics (heads float32): run.precision "bf16-heads", within the bound of
+  // CudaTrainingGraph.Bf16HeadsGradientsStayNearTheOfficialAutocastOnes.
+  bool autocast_dpt_heads = false;
   // Activation checkpointing of the aggregator's frame and global blocks (Aggregator::Forward):
   // acts only with autograd on; values and gradients unchanged.
   bool activation_checkpointing = false;

@@ -143,6 +143,25 @@ Result<TeacherReliability> ComputeTeacherReliability(const at::Tensor& images,
                                                      const WindowGeometry& teacher,
                                                      const ReliabilityOptions& options = {});
 
+// ComputeTeacherReliability without a device read or an upload, so that a CUDA graph can capture
+// it (adaptation::TeacherScorer): `pairs` are geometry::AllDirectedPairs(S) on the teacher depth's
+// device (made once by the caller), the focal lengths of teacher.intrinsics are counted, not
+// read, and the window fields (window_median_depth, teacher_valid, teacher_invalid_reason) are
+// left for FinishTeacherReliability, from the host values of `checks`: float64 [5] = focal
+// lengths non-finite or <= 0 (0 with a camera model), the window median depth, the depth,
+// confidence and extrinsics entries non-finite or <= 0. Errors as ComputeTeacherReliability's
+// (shapes, options), and InvalidArgument naming `pairs` when they are not of that form.
+struct TeacherReliabilityOnDevice {
+  TeacherReliability teacher;
+  at::Tensor checks;
+};
+Result<TeacherReliabilityOnDevice> ComputeTeacherReliabilityOnDevice(
+    const at::Tensor& images, const WindowGeometry& teacher, const geometry::PairIndex& pairs,
+    const ReliabilityOptions& options = {});
+// InvalidArgument when `checks` are not 5 values or count bad focal lengths (the error
+// ComputeTeacherReliability returns for them, without the frame and value).
+Status FinishTeacherReliability(const std::vector<double>& checks, TeacherReliability* teacher);
+
 // Adds the student-dependent sequence gate: C_geo, rho_n and w_seq, and the final weights.
 //   student_depth [S,H,W] like the teacher depth (detached inside).
 // Errors: InvalidArgument naming student_depth and the expected shape; invalid options.

@@ -86,6 +86,15 @@ class ExactConvolutionsScope {
   bool previous_deterministic_;
 };
 
+// cuDNN's benchmark mode (torch.backends.cudnn.benchmark) as COLON3R_CUDNN_BENCHMARK says (on /
+// 1, off / 0; unset: off, LibTorch's default): with it on, the first convolution of each shape
+// times cuDNN's algorithms and keeps the fastest (the warm-up before a CUDA graph's capture, whose
+// choice the graph then replays). Process-wide; call before the first convolution. Returns the
+// mode set.
+bool ApplyCudnnBenchmarkSwitch();
+// Whether cuDNN's benchmark mode is on now (the process-wide flag).
+bool CudnnBenchmarkEnabled();
+
 // Whether autocast is on for `device` in this thread (the query's name moved in LibTorch 2.4).
 bool AutocastActive(at::DeviceType device);
 // The dtype autocast casts to for `device` in this thread (meaningful while it is active).
