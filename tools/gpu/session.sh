@@ -71,7 +71,8 @@ for step in $STEPS; do
     # others), then tensor_test's (the stream fork / join, the operator census, the trace) and
     # reliability_test's, each run whatever the one before gave; rc is the first failure's.
     rc_all=0
-    gt() {  # binary, filter: appends to the step's table and log
+    gt() {  # binary, filter: appends to the step's table and log; a binary not built is skipped
+      [ -x "$B/$2" ] || { echo "gpu/session: $2 not built (COLON3R_GPU_TARGETS): skipped" >> "$OUT/$step/table.md"; return 0; }
       timeout -k 5 "$1" "$B/$2" --gtest_filter="$3" --gtest_brief=1 \
         >> "$OUT/$step/table.md" 2>> "$OUT/$step/stderr.log" || { r=$?; [ "$rc_all" = 0 ] && rc_all=$r; }
     }
