@@ -875,58 +875,64 @@ double MapsApart(const ReliabilityMap& a, const ReliabilityMap& b) {
   return worst;
 }
 
-TEST_F(StudentStepTest, TeacherScorerScoresAsScoreTeacherAndCapturesAGraphOnCuda) {
-  // TeacherScorer: eager on the CPU (no graph); on CUDA under run.cuda_graph_training one graph
-  // per window shape, whose maps equal ScoreTeacher's (the same kernels: 1e-5 of each tensor's
-  // largest entry, masks exactly) on new teacher outputs, stay the caller's own after the next
-  // replay, and say "not finite" for a teacher with a NaN depth, as ScoreTeacher does.
-  const auto check = [&](const AdaptationRun& run, int64_t expected_graphs) {
-    ASSERT_OK_AND_ASSIGN(auto teacher, LoadTeacher(run));
-    ASSERT_OK_AND_ASSIGN(TeacherPrediction first,
-                         PredictTeacher(*teacher, target_, run.device, 1, 0, 0, 0, run.forward));
-    TeacherScorer scorer = TeacherScorer::ForRun(run, "test");
-    ASSERT_OK_AND_ASSIGN(const ReliabilityMap map1, scorer.Score(target_, first));
-    ASSERT_OK_AND_ASSIGN(const ReliabilityMap ref1,
-                         ScoreTeacher(target_, first, run.target_camera, run.reliability,
-                                      run.device));
-    ASSERT_TRUE(ref1.usable);
-    EXPECT_LE(MapsApart(map1, ref1), 1e-5);
-    EXPECT_EQ(scorer.graphs(), expected_graphs);
-    TeacherPrediction second = first;
-    second.update = 2;
-    const at::Tensor index = at::arange(first.depth.numel(), first.depth.options())
-                                 .reshape(first.depth.sizes());
-    second.depth = first.depth * (1.0 + 0.05 * at::sin(0.37 * index));
-    second.extrinsics = first.extrinsics.clone();
-    second.extrinsics.select(-1, 3).add_(0.01);
-    ASSERT_OK_AND_ASSIGN(const ReliabilityMap map2, scorer.Score(target_, second));
-    ASSERT_OK_AND_ASSIGN(const ReliabilityMap ref2,
-                         ScoreTeacher(target_, second, run.target_camera, run.reliability,
-                                      run.device));
-    EXPECT_LE(MapsApart(map2, ref2), 1e-5);
-    EXPECT_FALSE(at::equal(map2.w_pix.cpu(), map1.w_pix.cpu())) << "new inputs were scored";
-    EXPECT_LE(MapsApart(map1, ref1), 1e-5) << "the first map is its own copy";
-    TeacherPrediction broken = second;
-    broken.depth = second.depth.clone();
-    broken.depth[1][10][10] = std::numeric_limits<float>::quiet_NaN();
-    ASSERT_OK_AND_ASSIGN(const ReliabilityMap map3, scorer.Score(target_, broken));
-    EXPECT_FALSE(map3.usable);
-    EXPECT_THAT(map3.unusable_reason, HasSubstr("not finite"));
-    EXPECT_EQ(scorer.graphs(), expected_graphs);
-  };
-  {
-    SCOPED_TRACE("cpu");
-    ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
-    check(run, 0);
-  }
+// TeacherScorer::ForRun(run) against ScoreTeacher on `target` (the prediction of `run`'s
+// teacher, then new teacher outputs, then a NaN depth): the same maps (1e-5 of each tensor's
+// largest entry, masks exactly), each the caller's own after the next Score, "not finite" for the
+// NaN teacher, and `expected_graphs` graphs captured.
+void ExpectScorerLikeScoreTeacher(const AdaptationRun& run, const data::WindowTensors& target,
+                                  int64_t expected_graphs) {
+  ASSERT_OK_AND_ASSIGN(auto teacher, LoadTeacher(run));
+  ASSERT_OK_AND_ASSIGN(TeacherPrediction first,
+                       PredictTeacher(*teacher, target, run.device, 1, 0, 0, 0, run.forward));
+  TeacherScorer scorer = TeacherScorer::ForRun(run, "test");
+  ASSERT_OK_AND_ASSIGN(const ReliabilityMap map1, scorer.Score(target, first));
+  ASSERT_OK_AND_ASSIGN(const ReliabilityMap ref1,
+                       ScoreTeacher(target, first, run.target_camera, run.reliability, run.device));
+  ASSERT_TRUE(ref1.usable);
+  EXPECT_LE(MapsApart(map1, ref1), 1e-5);
+  EXPECT_EQ(scorer.graphs(), expected_graphs);
+  TeacherPrediction second = first;
+  second.update = 2;
+  const at::Tensor index =
+      at::arange(first.depth.numel(), first.depth.options()).reshape(first.depth.sizes());
+  second.depth = first.depth * (1.0 + 0.05 * at::sin(0.37 * index));
+  second.extrinsics = first.extrinsics.clone();
+  second.extrinsics.select(-1, 3).add_(0.01);
+  ASSERT_OK_AND_ASSIGN(const ReliabilityMap map2, scorer.Score(target, second));
+  ASSERT_OK_AND_ASSIGN(const ReliabilityMap ref2,
+                       ScoreTeacher(target, second, run.target_camera, run.reliability, run.device));
+  EXPECT_LE(MapsApart(map2, ref2), 1e-5);
+  EXPECT_FALSE(at::equal(map2.w_pix.cpu(), map1.w_pix.cpu())) << "new inputs were scored";
+  EXPECT_LE(MapsApart(map1, ref1), 1e-5) << "the first map is its own copy";
+  TeacherPrediction broken = second;
+  broken.depth = second.depth.clone();
+  broken.depth[1][10][10] = std::numeric_limits<float>::quiet_NaN();
+  ASSERT_OK_AND_ASSIGN(const ReliabilityMap map3, scorer.Score(target, broken));
+  EXPECT_FALSE(map3.usable);
+  EXPECT_THAT(map3.unusable_reason, HasSubstr("not finite"));
+  EXPECT_EQ(scorer.graphs(), expected_graphs);
+}
+
+TEST_F(StudentStepTest, TeacherScorerOnTheCpuScoresAsScoreTeacherWithoutAGraph) {
+  ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
+  ExpectScorerLikeScoreTeacher(run, target_, 0);
+}
+
+TEST_F(StudentStepTest, CudaTeacherScorerGraphScoresAsScoreTeacher) {
+  // On CUDA under run.cuda_graph_training: one graph per window shape with the switch on, none
+  // with it off, the maps ScoreTeacher's in both.
   if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
-  SCOPED_TRACE("cuda");
   config::Colon3rConfig c = Config("colon3r");
   c.mutable_run()->set_device("cuda");
   c.mutable_run()->set_cuda_graph_training(true);
   ASSERT_OK_AND_ASSIGN(const AdaptationRun run, RunOf(c));
   ASSERT_TRUE(run.cuda_graphs);
-  check(run, ReliabilityGraphsEnabled() ? 1 : 0);
+  const bool was = ReliabilityGraphsEnabled();
+  SetReliabilityGraphs(true);  // the graph under test, whatever the process's switch says
+  ExpectScorerLikeScoreTeacher(run, target_, 1);
+  SetReliabilityGraphs(false);
+  ExpectScorerLikeScoreTeacher(run, target_, 0);
+  SetReliabilityGraphs(was);
 }
 
 }  // namespace

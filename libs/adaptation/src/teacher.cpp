@@ -46,7 +46,9 @@ Result<TeacherPrediction> PredictTeacher(const ModelForward& forward,
 
 namespace {
 
-ProcessSwitch g_reliability_graphs{"COLON3R_CUDA_GRAPH_RELIABILITY", /*unset=*/true};
+// Off until its GPU test has run (StudentStepTest.CudaTeacherScorerGraphScoresAsScoreTeacher):
+// COLON3R_CUDA_GRAPH_RELIABILITY=on turns it on (tools/gpu/bench.sh does, for its A/B).
+ProcessSwitch g_reliability_graphs{"COLON3R_CUDA_GRAPH_RELIABILITY", /*unset=*/false};
 
 // What ScoreTeacher scores: the prediction's geometry and the window's images on the device.
 struct WindowGeometryOnDevice {
@@ -118,6 +120,7 @@ Result<ReliabilityMap> ScoreTeacher(const data::WindowTensors& window,
 }
 
 bool ReliabilityGraphsEnabled() { return g_reliability_graphs.Enabled(); }
+void SetReliabilityGraphs(bool enabled) { g_reliability_graphs.Set(enabled); }
 
 // One window shape's scoring as a CUDA graph: the inputs it reads (copied in before each
 // replay), the pairs (made once), and its outputs, overwritten by each replay.

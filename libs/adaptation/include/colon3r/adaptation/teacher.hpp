@@ -50,8 +50,11 @@ Result<ReliabilityMap> ScoreTeacher(const data::WindowTensors& window,
                                     const at::Device& device);
 
 // Whether run.cuda_graph_training also captures the teacher reliability (TeacherScorer):
-// COLON3R_CUDA_GRAPH_RELIABILITY=off / 0 keeps it eager (a failed GPU test, an A/B).
+// COLON3R_CUDA_GRAPH_RELIABILITY=on / 1; off while unset, until its GPU test has run on a device
+// (it was written in a session whose device calls could not start a machine).
 bool ReliabilityGraphsEnabled();
+// Overrides the switch for the process (the GPU test); read by each TeacherScorer it constructs.
+void SetReliabilityGraphs(bool enabled);
 
 // ScoreTeacher for one run (its reliability options, target camera and device), with the scoring
 // of each window shape captured as one CUDA graph when `graphs` (and the device is CUDA): its
