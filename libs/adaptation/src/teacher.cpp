@@ -122,25 +122,6 @@ Result<ReliabilityMap> ScoreTeacher(const data::WindowTensors& window,
 bool ReliabilityGraphsEnabled() { return g_reliability_graphs.Enabled(); }
 void SetReliabilityGraphs(bool enabled) { g_reliability_graphs.Set(enabled); }
 
-// One window shape's scoring as a CUDA graph: the inputs it reads (copied in before each
-// replay), the pairs (made once), and its outputs, overwritten by each replay.
-struct TeacherScorer::Graph {
-  CudaGraph graph;
-  WindowGeometryOnDevice in;
-  geometry::PairIndex pairs;
-  reliability::TeacherReliability teacher;
-  at::Tensor stats;  // float64 [6]: TeacherOutputsFinite, then TeacherReliabilityOnDevice::checks
-
-  Status Body(const reliability::ReliabilityOptions& options) {
-    ASSIGN_OR_RETURN(reliability::TeacherReliabilityOnDevice out,
-                     reliability::ComputeTeacherReliabilityOnDevice(in.images, in.geometry, pairs,
-                                                                    options));
-    teacher = std::move(out.teacher);
-    stats = at::cat({TeacherOutputsFinite(in.geometry).to(at::kDouble).view({1}), out.checks});
-    return OkStatus();
-  }
-};
-
 namespace {
 
 // The shapes and dtypes a graph of TeacherScorer is captured for.
@@ -160,6 +141,61 @@ std::vector<int64_t> ShapeKey(const WindowGeometryOnDevice& g) {
 at::Tensor Own(const at::Tensor& t) { return t.defined() ? t.clone() : t; }
 
 }  // namespace
+
+// One window shape's scoring as a CUDA graph: the inputs it reads (copied in before each
+// replay), the pairs (made once), and its outputs, overwritten by each replay.
+struct TeacherScorer::Graph {
+  CudaGraph graph;
+  WindowGeometryOnDevice in;
+  geometry::PairIndex pairs;
+  reliability::TeacherReliability teacher;
+  at::Tensor stats;  // float64 [6]: TeacherOutputsFinite, then TeacherReliabilityOnDevice::checks
+
+  Status Body(const reliability::ReliabilityOptions& options) {
+    ASSIGN_OR_RETURN(reliability::TeacherReliabilityOnDevice out,
+                     reliability::ComputeTeacherReliabilityOnDevice(in.images, in.geometry, pairs,
+                                                                    options));
+    teacher = std::move(out.teacher);
+    stats = at::cat({TeacherOutputsFinite(in.geometry).to(at::kDouble).view({1}), out.checks});
+    return OkStatus();
+  }
+
+  // Captured with `g` (the first window of its shape) as the warm-up's input, in its own tensors.
+  static Result<std::unique_ptr<Graph>> Capture(const WindowGeometryOnDevice& g,
+                                                const reliability::ReliabilityOptions& options,
+                                                const at::Device& device) {
+    auto graph = std::make_unique<Graph>();
+    graph->in.images = Own(g.images);
+    graph->in.geometry.depth = Own(g.geometry.depth);
+    graph->in.geometry.depth_conf = Own(g.geometry.depth_conf);
+    graph->in.geometry.extrinsics = Own(g.geometry.extrinsics);
+    graph->in.geometry.intrinsics = Own(g.geometry.intrinsics);
+    graph->pairs = geometry::AllDirectedPairs(g.geometry.depth.size(0));
+    graph->pairs.src = graph->pairs.src.to(device);
+    graph->pairs.dst = graph->pairs.dst.to(device);
+    Graph* self = graph.get();
+    RETURN_IF_ERROR(graph->graph.Capture([self, &options]() { return self->Body(options); },
+                                         /*warmup=*/2));
+    return graph;
+  }
+
+  // `g`'s values into the captured inputs.
+  Status CopyIn(const WindowGeometryOnDevice& g) {
+    try {
+      for (auto [into, from] : {std::pair{&in.images, &g.images},
+                                {&in.geometry.depth, &g.geometry.depth},
+                                {&in.geometry.depth_conf, &g.geometry.depth_conf},
+                                {&in.geometry.extrinsics, &g.geometry.extrinsics},
+                                {&in.geometry.intrinsics, &g.geometry.intrinsics}}) {
+        if (into->defined()) into->copy_(*from);
+      }
+    } catch (const c10::Error& e) {
+      return InternalError(std::string("TeacherScorer: input copy failed: ") +
+                           e.what_without_backtrace());
+    }
+    return OkStatus();
+  }
+};
 
 TeacherScorer::TeacherScorer(reliability::ReliabilityOptions options, TargetCamera camera,
                              at::Device device, bool graphs, std::string log_name)
@@ -194,41 +230,17 @@ Result<ReliabilityMap> TeacherScorer::Score(const data::WindowTensors& window,
   const std::vector<int64_t> key = ShapeKey(g);
   auto found = graphs_.find(key);
   if (found == graphs_.end()) {
-    auto graph = std::make_unique<Graph>();
-    // The first window is the warm-up's input, in the graph's own tensors.
-    graph->in.images = Own(g.images);
-    graph->in.geometry.depth = Own(g.geometry.depth);
-    graph->in.geometry.depth_conf = Own(g.geometry.depth_conf);
-    graph->in.geometry.extrinsics = Own(g.geometry.extrinsics);
-    graph->in.geometry.intrinsics = Own(g.geometry.intrinsics);
-    graph->pairs = geometry::AllDirectedPairs(depth.size(0));
-    graph->pairs.src = graph->pairs.src.to(device_);
-    graph->pairs.dst = graph->pairs.dst.to(device_);
-    Graph* self = graph.get();
-    const Status captured =
-        graph->graph.Capture([self, this]() { return self->Body(options_); }, /*warmup=*/2);
+    auto captured = Graph::Capture(g, options_, device_);
     if (!captured.ok()) {
       GetLogger(log_name_)->warn(
           "teacher reliability of {} frames of {}x{}: no CUDA graph ({}); scored eagerly",
-          depth.size(0), depth.size(2), depth.size(1), captured.message());
-      graph.reset();
+          depth.size(0), depth.size(2), depth.size(1), captured.status().message());
     }
-    found = graphs_.emplace(key, std::move(graph)).first;
+    found = graphs_.emplace(key, captured.ok() ? std::move(captured).value() : nullptr).first;
   }
   Graph* graph = found->second.get();
   if (graph == nullptr) return ScoreTeacher(window, prediction, camera_, options_, device_);
-  try {
-    for (auto [into, from] : {std::pair{&graph->in.images, &g.images},
-                              {&graph->in.geometry.depth, &g.geometry.depth},
-                              {&graph->in.geometry.depth_conf, &g.geometry.depth_conf},
-                              {&graph->in.geometry.extrinsics, &g.geometry.extrinsics},
-                              {&graph->in.geometry.intrinsics, &g.geometry.intrinsics}}) {
-      if (into->defined()) into->copy_(*from);
-    }
-  } catch (const c10::Error& e) {
-    return InternalError(std::string("TeacherScorer: input copy failed: ") +
-                         e.what_without_backtrace());
-  }
+  RETURN_IF_ERROR(graph->CopyIn(g));
   RETURN_IF_ERROR(graph->graph.Replay());
   const at::Tensor stats = graph->stats.cpu();  // the one read
   const double* v = stats.data_ptr<double>();
