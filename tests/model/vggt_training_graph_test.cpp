@@ -216,11 +216,14 @@ TEST_F(CudaTrainingGraph, Bf16HeadsGradientsStayNearTheOfficialAutocastOnes) {
   official.autocast_dtype = at::kBFloat16;
   VggtForwardOptions heads = official;
   heads.autocast_dpt_heads = true;
+  // Captured before the eager runs: their outputs keep autograd graphs alive whose leaves'
+  // AccumulateGrad nodes sit on the default stream, which a capture on its side stream may not
+  // wait on (the first H100 run of this test failed so: cudaErrorStreamCaptureImplicit).
+  auto graph = VggtTrainingGraph::Capture(model_, shape, heads);
+  ASSERT_TRUE(graph.ok()) << graph.status().message();
   const Run reference = eager({});
   const Run autocast = eager(official);
   const Run bf16_heads = eager(heads);
-  auto graph = VggtTrainingGraph::Capture(model_, shape, heads);
-  ASSERT_TRUE(graph.ok()) << graph.status().message();
   auto replayed_out = (*graph)->Forward(images);
   ASSERT_TRUE(replayed_out.ok()) << replayed_out.status().message();
   const Run replayed{*replayed_out, gradients(*replayed_out)};

@@ -115,7 +115,7 @@ for step in $STEPS; do
   if [ "$step" = gtest ] && [ "$rc" != 0 ]; then
     failed=$(grep '^\[  FAILED  \]' "$OUT/$step/table.md" || true)
     if [ -z "$failed" ] || echo "$failed" | grep -q 'FusedQkNormRope'; then export COLON3R_FUSED_QK_NORM_ROPE=off; fi
-    if [ -z "$failed" ] || echo "$failed" | grep -q 'Heads\|RunConcurrently'; then export COLON3R_CONCURRENT_HEADS=off; fi
+    if [ -z "$failed" ] || echo "$failed" | grep -q 'ConcurrentHeads\|RunConcurrently'; then export COLON3R_CONCURRENT_HEADS=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'FusedPixelTerms'; then export COLON3R_FUSED_RELIABILITY=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'ChannelsLast'; then export COLON3R_CHANNELS_LAST_HEADS=off; fi
     # (bf16-heads' bound test is about run.precision, which no switch turns off: its failure is

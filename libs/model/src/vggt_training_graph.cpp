@@ -25,8 +25,15 @@ std::vector<at::Tensor*> FieldsOf(VggtOutput& o) {
 }
 
 Status StatusOfError(const char* what, const c10::Error& e) {
-  return InternalError(std::string("VggtTrainingGraph: ") + what + ": " +
-                       e.what_without_backtrace());
+  std::string message = e.what_without_backtrace();
+  // The one cause met so far (H100, LibTorch 2.11), named for whoever meets it next.
+  const char* hint =
+      message.find("cudaErrorStreamCaptureImplicit") != std::string::npos
+          ? " (is an earlier forward's autograd graph still alive? The AccumulateGrad nodes of "
+            "its trainable leaves stay on the stream that made them, which the capture may not "
+            "wait on: release its outputs before the capture)"
+          : "";
+  return InternalError(std::string("VggtTrainingGraph: ") + what + ": " + message + hint);
 }
 
 ProcessSwitch g_graph_training{"COLON3R_CUDA_GRAPH_TRAINING", /*unset=*/true};
