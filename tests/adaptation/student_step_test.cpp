@@ -31,6 +31,7 @@
 #include "colon3r/reliability/reliability.hpp"
 #include "colon3r/testing/paths.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
+#include "colon3r/training/gate.hpp"
 #include "colon3r/training/vggt_losses.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 
@@ -933,6 +934,147 @@ TEST_F(StudentStepTest, CudaTeacherScorerGraphScoresAsScoreTeacher) {
   SetReliabilityGraphs(false);
   ExpectScorerLikeScoreTeacher(run, target_, 0);
   SetReliabilityGraphs(was);
+}
+
+// Three updates as colon3r adapt runs them: the teacher's prediction and map of the target
+// through TeacherWork (overlapped with the source terms or not), the map given up front or asked
+// for by the step when its target terms need it (`later`), the gate's decision applied to the
+// teacher. The statistics, the maps, the student's and the teacher's trainable tensors after.
+struct LoopOutcome {
+  std::vector<GateStats> stats;
+  std::vector<ReliabilityMap> maps;
+  std::map<std::string, at::Tensor> student, teacher;
+  int64_t later_calls = 0;
+};
+
+Result<LoopOutcome> TrainThreeUpdates(const AdaptationRun& run, const data::WindowTensors& source,
+                                      const data::WindowTensors& target, bool overlap,
+                                      bool later) {
+  ASSIGN_OR_RETURN(auto trainer, StudentTrainer::Create(run));
+  ASSIGN_OR_RETURN(Teacher teacher, LoadTeacherWithState(run));
+  const ModelForward forward = FrozenForward(teacher.model, run);
+  TeacherScorer scorer = TeacherScorer::ForRun(run, "test");
+  training::TeacherGate gate(run.gate);
+  LoopOutcome out;
+  for (int64_t k = 1; k <= 3; ++k) {
+    StudentInputs in;
+    in.update = k;
+    in.source = {&source};
+    in.source_indices = {0};
+    in.target = &target;
+    in.target_index = 0;
+    TeacherPrediction ids;
+    ids.update = k;
+    ids.teacher_version = teacher.state.version();
+    ids.weights_update = teacher.state.weights_update();
+    ASSIGN_OR_RETURN(TeacherWork work,
+                     TeacherWork::Launch(forward, scorer, target, run.device, ids, overlap));
+    ReliabilityMap map;
+    if (later) {
+      in.reliability_later = [&]() -> Result<const ReliabilityMap*> {
+        ++out.later_calls;
+        ASSIGN_OR_RETURN(map, work.Map());
+        return &map;
+      };
+    } else {
+      ASSIGN_OR_RETURN(map, work.Map());
+      in.reliability = &map;
+    }
+    ASSIGN_OR_RETURN(const GateStats s, trainer->Step(in));
+    const training::GateDecision decision = gate.Decide(k, s.s_k, s.delta_scale);
+    RETURN_IF_ERROR(teacher.state.Apply(decision, trainer->trainable()));
+    out.stats.push_back(s);
+    out.maps.push_back(map);
+  }
+  for (const auto& [key, t] : trainer->trainable()) out.student[key] = t.detach().cpu().clone();
+  for (const auto& [key, t] : teacher.state.tensors()) out.teacher[key] = t.detach().cpu().clone();
+  return out;
+}
+
+TEST_F(StudentStepTest, AMapAskedForByTheStepTrainsAsTheMapGivenUpFront) {
+  // StudentInputs::reliability_later (colon3r adapt's and bench-update's path): asked for once
+  // per update, and the same updates, bit for bit, as the map given before the step. On the CPU
+  // TeacherWork runs in place, overlap or not.
+  ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
+  ASSERT_OK_AND_ASSIGN(const LoopOutcome given,
+                       TrainThreeUpdates(run, source_, target_, /*overlap=*/false, false));
+  ASSERT_OK_AND_ASSIGN(const LoopOutcome asked,
+                       TrainThreeUpdates(run, source_, target_, /*overlap=*/true, true));
+  EXPECT_EQ(given.later_calls, 0);
+  EXPECT_EQ(asked.later_calls, 3);
+  ASSERT_EQ(asked.stats.size(), given.stats.size());
+  for (size_t k = 0; k < given.stats.size(); ++k) {
+    SCOPED_TRACE("update " + std::to_string(k + 1));
+    EXPECT_TRUE(asked.stats[k].target);
+    EXPECT_EQ(asked.stats[k].loss, given.stats[k].loss);
+    EXPECT_EQ(asked.stats[k].s_k, given.stats[k].s_k);
+    EXPECT_EQ(asked.stats[k].delta_scale, given.stats[k].delta_scale);
+    EXPECT_EQ(asked.stats[k].teacher_version_used, given.stats[k].teacher_version_used);
+    EXPECT_EQ(MapsApart(asked.maps[k], given.maps[k]), 0.0);
+  }
+  for (const auto& [key, t] : given.student) EXPECT_TRUE(at::equal(asked.student.at(key), t)) << key;
+  for (const auto& [key, t] : given.teacher) EXPECT_TRUE(at::equal(asked.teacher.at(key), t)) << key;
+  // The teacher moved (the gate accepted or synced): the loop did test its EMA's order.
+  EXPECT_GT(given.stats.back().teacher_version_used, 0);
+}
+
+TEST_F(StudentStepTest, ATeacherWorkGivesItsMapOnce) {
+  ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
+  ASSERT_OK_AND_ASSIGN(Teacher teacher, LoadTeacherWithState(run));
+  TeacherScorer scorer = TeacherScorer::ForRun(run, "test");
+  TeacherPrediction ids;
+  ids.update = 4;
+  ASSERT_OK_AND_ASSIGN(TeacherWork work,
+                       TeacherWork::Launch(FrozenForward(teacher.model, run), scorer, target_,
+                                           run.device, ids, /*overlap=*/true));
+  ASSERT_OK_AND_ASSIGN(const ReliabilityMap map, work.Map());
+  EXPECT_EQ(map.update, 4);
+  EXPECT_TRUE(map.usable);
+  EXPECT_THAT(work.Map().status().message(), HasSubstr("called twice"));
+}
+
+TEST_F(StudentStepTest, CudaOverlappedTeacherTrainsAsTheTeacherInTurn) {
+  // TeacherWork on the fork stream beside the source terms (COLON3R_OVERLAP_TEACHER) against the
+  // teacher in turn, both with the CUDA graphs of run.cuda_graph_training (the teacher's forward
+  // and reliability captured from the fork stream): the same maps (1e-5) and updates (update 1's
+  // statistics within 1e-4 relative, later ones and the tensors within 1e-3 of their largest
+  // entry: AdamW's normalised steps, as in CudaGraphTrainingStepsLikeEager), the teacher's EMA
+  // seen by the next update's prediction in both.
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const ExactConvolutionsScope exact;
+  config::Colon3rConfig c = Config("colon3r");
+  c.mutable_run()->set_device("cuda");
+  c.mutable_run()->set_cuda_graph_training(true);
+  ASSERT_OK_AND_ASSIGN(const AdaptationRun run, RunOf(c));
+  const bool was = ReliabilityGraphsEnabled();
+  SetReliabilityGraphs(true);
+  const auto in_turn = TrainThreeUpdates(run, source_, target_, /*overlap=*/false, true);
+  const auto overlapped = TrainThreeUpdates(run, source_, target_, /*overlap=*/true, true);
+  SetReliabilityGraphs(was);
+  ASSERT_OK(in_turn.status());
+  ASSERT_OK(overlapped.status());
+  const LoopOutcome& a = *in_turn;
+  const LoopOutcome& b = *overlapped;
+  for (size_t k = 0; k < a.stats.size(); ++k) {
+    SCOPED_TRACE("update " + std::to_string(k + 1));
+    const double bound = k == 0 ? 1e-4 : 1e-3;
+    const auto near = [&](double x, double y) { return std::abs(x - y) <= bound * std::abs(y) + 1e-9; };
+    EXPECT_TRUE(b.stats[k].target);
+    EXPECT_TRUE(near(b.stats[k].loss, a.stats[k].loss)) << b.stats[k].loss << " vs " << a.stats[k].loss;
+    EXPECT_TRUE(near(b.stats[k].s_k, a.stats[k].s_k)) << b.stats[k].s_k << " vs " << a.stats[k].s_k;
+    EXPECT_EQ(b.stats[k].teacher_version_used, a.stats[k].teacher_version_used);
+    if (k == 0) {
+      EXPECT_LE(MapsApart(b.maps[k], a.maps[k]), 1e-5);
+    }
+  }
+  for (const auto* side : {&a.student, &a.teacher}) {
+    const auto& other = side == &a.student ? b.student : b.teacher;
+    for (const auto& [key, t] : *side) {
+      const at::Tensor r = t.to(at::kDouble);
+      const double scale = r.abs().max().item<double>() + 1e-12;
+      EXPECT_LE((other.at(key).to(at::kDouble) - r).abs().max().item<double>(), 1e-3 * scale) << key;
+    }
+  }
 }
 
 }  // namespace

@@ -75,6 +75,7 @@ struct Bench {
   adaptation::ModelForward teacher_forward;  // FrozenForward of teacher.model
   std::optional<adaptation::TeacherScorer> scorer;  // ScoreTeacher, graphed as the run says
   std::optional<training::TeacherGate> gate;
+  bool overlap = false;  // the teacher beside the source terms (COLON3R_OVERLAP_TEACHER, CUDA)
   int64_t student_bytes = 0, resident_bytes = 0;  // GPU memory after the student, + teacher
 };
 
@@ -103,6 +104,7 @@ Result<std::unique_ptr<Bench>> SetUp(const Flags& flags, config::Colon3rConfig& 
   if (b->teacher.model) b->teacher_forward = adaptation::FrozenForward(b->teacher.model, b->run);
   b->scorer.emplace(adaptation::TeacherScorer::ForRun(b->run, "bench"));
   b->gate.emplace(b->run.gate);
+  b->overlap = adaptation::OverlapTeacherEnabled() && b->run.device.is_cuda();
   CudaSynchronize();
   b->resident_bytes = CudaPeakAllocatedBytes();
   return b;
@@ -169,7 +171,33 @@ Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases, bool census =
   for (int64_t i : in.source_indices) in.source.push_back(&b.source.window(i));
   adaptation::ReliabilityMap map;
   double predict = 0, score = 0;
-  if (run.traits.target) {
+  std::optional<adaptation::TeacherWork> overlapped;
+  if (run.traits.target && b.overlap) {
+    // Launched beside the source terms (TeacherWork): the host's launch time here, the device's
+    // teacher time inside the student step, as in colon3r adapt.
+    in.target_index = b.sampler->Target(k);
+    in.target = &b.target.window(in.target_index);
+    const auto t = Clock::now();
+    adaptation::TeacherPrediction ids;
+    ids.update = k;
+    ids.window_index = in.target_index;
+    ids.teacher_version = b.teacher.state.version();
+    ids.weights_update = b.teacher.state.weights_update();
+    {
+      RECORD_USER_SCOPE("colon3r::teacher_launch");
+      ASSIGN_OR_RETURN(overlapped, adaptation::TeacherWork::Launch(b.teacher_forward, *b.scorer,
+                                                                   *in.target, run.device, ids,
+                                                                   /*overlap=*/true));
+    }
+    predict = std::chrono::duration<double, std::milli>(Clock::now() - t).count();
+    phase_done();
+    phase_done();
+    in.reliability_later = [&]() -> Result<const adaptation::ReliabilityMap*> {
+      RECORD_USER_SCOPE("colon3r::teacher_join");
+      ASSIGN_OR_RETURN(map, overlapped->Map());
+      return &map;
+    };
+  } else if (run.traits.target) {
     in.target_index = b.sampler->Target(k);
     in.target = &b.target.window(in.target_index);
     ASSIGN_OR_RETURN(map, TeacherSide(b, k, in, &predict, &score, phase_done));
@@ -278,6 +306,11 @@ Status Report(const Flags& flags, const config::Colon3rConfig& config, const Ben
               run.batch_source ? "on" : "off", run.cuda_graphs ? "on" : "off",
               static_cast<long long>(reliability_graphs), reliability_graphs == 1 ? "" : "s",
               CudnnBenchmarkEnabled() ? "on" : "off");
+  if (b.overlap) {
+    std::printf("teacher overlapped with the source terms (COLON3R_OVERLAP_TEACHER): its row is "
+                "the host's launch of prediction + reliability, its device time is inside the "
+                "student step\n\n");
+  }
   std::printf("| phase | median ms | p90 ms |\n|---|---|---|\n");
   nlohmann::json j{{"mode", run.name},
                    {"device", run.device.is_cuda() ? CudaDeviceName() : "cpu"},
@@ -291,7 +324,8 @@ Status Report(const Flags& flags, const config::Colon3rConfig& config, const Ben
                    {"batch_source_microbatches", run.batch_source},
                    {"cuda_graph_training", run.cuda_graphs},
                    {"reliability_graphs", reliability_graphs},
-                   {"cudnn_benchmark", CudnnBenchmarkEnabled()}};
+                   {"cudnn_benchmark", CudnnBenchmarkEnabled()},
+                   {"overlap_teacher", b.overlap}};
   const std::vector<std::pair<std::string, const std::vector<double>*>> rows = {
       {"teacher prediction", &phases.predict}, {"teacher reliability", &phases.score},
       {"student step", &phases.step}, {"gate + EMA", &phases.gate}, {"update", &phases.total}};

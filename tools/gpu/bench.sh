@@ -15,7 +15,8 @@
 #            losses eager (COLON3R_CUDA_GRAPH_SOURCE_LOSSES=off: the A/B), a *-eagerrel one with
 #            the teacher reliability eager (COLON3R_CUDA_GRAPH_RELIABILITY=off), *-bf16h the precision
 #            bf16-heads (the DPT heads under autocast too), *-cudnnb cuDNN's benchmark mode
-#            (COLON3R_CUDNN_BENCHMARK=on); COLON3R_BENCH_TRACE=1
+#            (COLON3R_CUDNN_BENCHMARK=on), *-overlap the teacher beside the student's source terms
+#            (COLON3R_OVERLAP_TEACHER=on); COLON3R_BENCH_TRACE=1
 #            adds a Kineto trace of one more update per variant, summarised by
 #            tools/gpu/trace_summary.py);
 #   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the heads'
@@ -119,6 +120,8 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
         source_graphs=${COLON3R_CUDA_GRAPH_SOURCE_LOSSES:-on}; case "$variant" in *-eagerloss*) source_graphs=off ;; esac
         # The teacher reliability as one graph too (TeacherScorer) unless *-eagerrel or switched off.
         rel_graphs=${COLON3R_CUDA_GRAPH_RELIABILITY:-on}; case "$variant" in *-eagerrel*) rel_graphs=off ;; esac
+        # *-overlap*: the teacher beside the student's source terms (COLON3R_OVERLAP_TEACHER).
+        overlap=off; case "$variant" in *-overlap*) overlap=${COLON3R_OVERLAP_TEACHER:-on} ;; esac
         # Nothing is graphed without run.cuda_graph_training.
         [ "$graphs" = true ] || { source_graphs=off; rel_graphs=off; }
         cat > "$D/$variant.pbtxt" <<CFG
@@ -138,13 +141,13 @@ data {
 run { dir: "$D/run-$variant" device: "cuda" precision: "$precision" activation_checkpointing: $ckpt
   batch_source_microbatches: $batch cuda_graph_training: $graphs }
 CFG
-        echo "### $variant (run.precision $precision, activation checkpointing $ckpt, batched source $batch, CUDA graphs $graphs, source losses graphed $source_graphs, reliability graphed $rel_graphs, cuDNN benchmark $cudnn_benchmark)"
+        echo "### $variant (run.precision $precision, activation checkpointing $ckpt, batched source $batch, CUDA graphs $graphs, source losses graphed $source_graphs, reliability graphed $rel_graphs, cuDNN benchmark $cudnn_benchmark, teacher overlapped $overlap)"
         # A variant that fails (out of memory, a capture error) leaves the others their turn.
         # COLON3R_BENCH_TRACE=1: a Kineto trace of one more update, summarised (GPU busy share of
         # its span, kernel time per family: where a graph-replayed update's time goes).
         trace=(); [ "${COLON3R_BENCH_TRACE:-0}" = 1 ] && trace=(--trace "$D/trace-$variant.json")
         COLON3R_CUDA_GRAPH_SOURCE_LOSSES=$source_graphs COLON3R_CUDA_GRAPH_RELIABILITY=$rel_graphs \
-          COLON3R_CUDNN_BENCHMARK=$cudnn_benchmark \
+          COLON3R_CUDNN_BENCHMARK=$cudnn_benchmark COLON3R_OVERLAP_TEACHER=$overlap \
           "$BIN" bench-update --config "$D/$variant.pbtxt" --random-theta0 --updates "$updates" \
           --warmup 2 --json "$R/bench-update-$variant.json" "${trace[@]}" |
           tee "$R/bench-update-$variant.md" || echo "gpu/bench: update variant $variant failed (rc $?)"

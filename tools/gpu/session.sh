@@ -79,7 +79,7 @@ for step in $STEPS; do
     : > "$OUT/$step/table.md"
     gt "$left" model_test "${COLON3R_SESSION_GTEST:-*Cuda*:*Fused*:*Concurrent*}:-*TrainingGraph*"
     gt 60 model_test '*TrainingGraph*'
-    gt 60 tensor_test 'RunConcurrently.*:OpCensus.*:KinetoTrace.*:DeferredReads.*:UploadAsync.*'
+    gt 60 tensor_test 'RunConcurrently.*:ForkedWork.*:OpCensus.*:KinetoTrace.*:DeferredReads.*:UploadAsync.*'
     gt 60 reliability_test '*Cuda*:*Fused*'
     gt 90 adaptation_test '*Cuda*'
     (exit "$rc_all")
@@ -123,7 +123,8 @@ for step in $STEPS; do
     if [ -z "$failed" ] || echo "$failed" | grep -v 'Bf16Heads' | grep -q 'TrainingGraph'; then export COLON3R_CUDA_GRAPH_TRAINING=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'SourceGraph\|CudaGraphTrainingSteps'; then export COLON3R_CUDA_GRAPH_SOURCE_LOSSES=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'TeacherScorer'; then export COLON3R_CUDA_GRAPH_RELIABILITY=off; fi
-    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=${COLON3R_FUSED_QK_NORM_ROPE:-on} COLON3R_CONCURRENT_HEADS=${COLON3R_CONCURRENT_HEADS:-on} COLON3R_FUSED_RELIABILITY=${COLON3R_FUSED_RELIABILITY:-on} COLON3R_CHANNELS_LAST_HEADS=${COLON3R_CHANNELS_LAST_HEADS:-on} COLON3R_CUDA_GRAPH_TRAINING=${COLON3R_CUDA_GRAPH_TRAINING:-on} COLON3R_CUDA_GRAPH_SOURCE_LOSSES=${COLON3R_CUDA_GRAPH_SOURCE_LOSSES:-on} COLON3R_CUDA_GRAPH_RELIABILITY=${COLON3R_CUDA_GRAPH_RELIABILITY:-on}"
+    if [ -z "$failed" ] || echo "$failed" | grep -q 'Overlapped\|ForkedWork'; then export COLON3R_OVERLAP_TEACHER=off; fi
+    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=${COLON3R_FUSED_QK_NORM_ROPE:-on} COLON3R_CONCURRENT_HEADS=${COLON3R_CONCURRENT_HEADS:-on} COLON3R_FUSED_RELIABILITY=${COLON3R_FUSED_RELIABILITY:-on} COLON3R_CHANNELS_LAST_HEADS=${COLON3R_CHANNELS_LAST_HEADS:-on} COLON3R_CUDA_GRAPH_TRAINING=${COLON3R_CUDA_GRAPH_TRAINING:-on} COLON3R_CUDA_GRAPH_SOURCE_LOSSES=${COLON3R_CUDA_GRAPH_SOURCE_LOSSES:-on} COLON3R_CUDA_GRAPH_RELIABILITY=${COLON3R_CUDA_GRAPH_RELIABILITY:-on} COLON3R_OVERLAP_TEACHER=${COLON3R_OVERLAP_TEACHER:-on}"
   fi
   cat "$OUT/$step/table.md"; tail -5 "$OUT/$step/stderr.log"
 done

@@ -389,6 +389,12 @@ Status StudentTrainer::StepInto(const StudentInputs& in, GateStats& s) {
     ASSIGN_OR_RETURN(std::vector<at::Tensor> target, ShareTargetGradient(nullptr));
     (void)target;
   } else if (run_.traits.target) {
+    if (in.reliability == nullptr && in.reliability_later) {
+      StudentInputs resolved = in;
+      ASSIGN_OR_RETURN(resolved.reliability, in.reliability_later());
+      RETURN_IF_ERROR(CheckTargetInputs(resolved));
+      return TargetTermsAndStep(resolved, s);
+    }
     RETURN_IF_ERROR(CheckTargetInputs(in));
     return TargetTermsAndStep(in, s);
   }

@@ -220,13 +220,24 @@ int64_t TeacherScorer::graphs() const {
 
 Result<ReliabilityMap> TeacherScorer::Score(const data::WindowTensors& window,
                                             const TeacherPrediction& prediction) {
-  if (!graphs_enabled_) return ScoreTeacher(window, prediction, camera_, options_, device_);
+  ASSIGN_OR_RETURN(Pending pending, Launch(window, prediction, /*copy_checks=*/false));
+  return Finish(std::move(pending));
+}
+
+Result<TeacherScorer::Pending> TeacherScorer::Launch(const data::WindowTensors& window,
+                                                     const TeacherPrediction& prediction,
+                                                     bool copy_checks) {
+  Pending pending;
+  pending.prediction = prediction;
+  const auto eager = [&]() -> Result<Pending> {
+    ASSIGN_OR_RETURN(pending.map, ScoreTeacher(window, prediction, camera_, options_, device_));
+    return std::move(pending);
+  };
+  if (!graphs_enabled_) return eager();
   c10::NoGradGuard no_grad;
   WindowGeometryOnDevice g = TeacherGeometry(window, prediction, camera_, device_);
   const at::Tensor& depth = g.geometry.depth;
-  if (!depth.defined() || depth.dim() != 3 || depth.size(0) < 2) {
-    return ScoreTeacher(window, prediction, camera_, options_, device_);  // its error
-  }
+  if (!depth.defined() || depth.dim() != 3 || depth.size(0) < 2) return eager();  // its error
   const std::vector<int64_t> key = ShapeKey(g);
   auto found = graphs_.find(key);
   if (found == graphs_.end()) {
@@ -238,15 +249,34 @@ Result<ReliabilityMap> TeacherScorer::Score(const data::WindowTensors& window,
     }
     found = graphs_.emplace(key, captured.ok() ? std::move(captured).value() : nullptr).first;
   }
-  Graph* graph = found->second.get();
-  if (graph == nullptr) return ScoreTeacher(window, prediction, camera_, options_, device_);
-  RETURN_IF_ERROR(graph->CopyIn(g));
-  RETURN_IF_ERROR(graph->graph.Replay());
-  const at::Tensor stats = graph->stats.cpu();  // the one read
+  pending.graph = found->second.get();
+  if (pending.graph == nullptr) return eager();
+  RETURN_IF_ERROR(pending.graph->CopyIn(g));
+  RETURN_IF_ERROR(pending.graph->graph.Replay());
+  if (copy_checks) {
+    try {
+      const at::Tensor& stats = pending.graph->stats;
+      pending.host_checks = at::empty(stats.sizes(), stats.options().device(at::kCPU).pinned_memory(true));
+      pending.host_checks.copy_(stats, /*non_blocking=*/true);
+    } catch (const c10::Error& e) {
+      return InternalError(std::string("TeacherScorer: checks' copy failed: ") +
+                           e.what_without_backtrace());
+    }
+  }
+  return pending;
+}
+
+Result<ReliabilityMap> TeacherScorer::Finish(Pending pending) {
+  Graph* graph = pending.graph;
+  if (graph == nullptr) return std::move(pending.map);
+  c10::NoGradGuard no_grad;
+  // The one read (or its copy, already waited for).
+  const at::Tensor stats =
+      pending.host_checks.defined() ? pending.host_checks : graph->stats.cpu();
   const double* v = stats.data_ptr<double>();
   ReliabilityMap map;
   if (v[0] == 0) {
-    map = UnusableTeacherMap(depth);
+    map = UnusableTeacherMap(graph->in.geometry.depth);
   } else {
     reliability::TeacherReliability t = graph->teacher;
     for (at::Tensor* owned : {&t.pixels, &t.transferred_depth, &t.mask, &t.w_pix, &t.w_pair,
@@ -257,8 +287,48 @@ Result<ReliabilityMap> TeacherScorer::Score(const data::WindowTensors& window,
         reliability::FinishTeacherReliability(std::vector<double>(v + 1, v + 6), &t));
     map = ReliabilityMap::FromTeacher(t);
   }
-  StampMap(prediction, &map);
+  StampMap(pending.prediction, &map);
   return map;
+}
+
+namespace {
+ProcessSwitch g_overlap_teacher{"COLON3R_OVERLAP_TEACHER", /*unset=*/false};
+}  // namespace
+
+bool OverlapTeacherEnabled() { return g_overlap_teacher.Enabled(); }
+void SetOverlapTeacher(bool enabled) { g_overlap_teacher.Set(enabled); }
+
+Result<TeacherWork> TeacherWork::Launch(const ModelForward& forward, TeacherScorer& scorer,
+                                        const data::WindowTensors& window,
+                                        const at::Device& device, const TeacherPrediction& ids,
+                                        bool overlap) {
+  TeacherWork work;
+  work.scorer_ = &scorer;
+  const bool fork = overlap && device.is_cuda();
+  const auto launch = [&]() -> Status {
+    ASSIGN_OR_RETURN(const TeacherPrediction prediction,
+                     PredictTeacher(forward, window, device, ids.update, ids.window_index,
+                                    ids.teacher_version, ids.weights_update));
+    ASSIGN_OR_RETURN(TeacherScorer::Pending pending,
+                     scorer.Launch(window, prediction, /*copy_checks=*/fork));
+    work.pending_.emplace(std::move(pending));
+    return OkStatus();
+  };
+  if (!fork) {
+    RETURN_IF_ERROR(launch());
+    return work;
+  }
+  ASSIGN_OR_RETURN(work.work_, ForkedWork::Launch(device, launch));
+  return work;
+}
+
+Result<ReliabilityMap> TeacherWork::Map() {
+  if (!pending_.has_value()) return FailedPreconditionError("TeacherWork::Map: called twice");
+  RETURN_IF_ERROR(work_.Join());
+  RETURN_IF_ERROR(work_.Wait());
+  TeacherScorer::Pending pending = std::move(*pending_);
+  pending_.reset();
+  return scorer_->Finish(std::move(pending));
 }
 
 Status TeacherState::Apply(const training::GateDecision& d, const model::NamedTensors& student) {

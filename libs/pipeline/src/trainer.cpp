@@ -280,15 +280,23 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
     in.source_indices = sampler.SourceWindows(k);
     for (int64_t i : in.source_indices) in.source.push_back(&source.window(i));
     adaptation::ReliabilityMap map;
+    std::optional<adaptation::TeacherWork> teacher_work;
     if (run.traits.target && lead) {
       in.target_index = sampler.Target(k);
       in.target = &target.window(in.target_index);
-      ASSIGN_OR_RETURN(const adaptation::TeacherPrediction prediction,
-                       adaptation::PredictTeacher(teacher_forward, *in.target, run.device, k,
-                                                  in.target_index, teacher.version(),
-                                                  teacher.weights_update()));
-      ASSIGN_OR_RETURN(map, scorer.Score(*in.target, prediction));
-      in.reliability = &map;
+      // The teacher of update k, beside the student's source terms where it overlaps.
+      adaptation::TeacherPrediction ids;
+      ids.update = k;
+      ids.window_index = in.target_index;
+      ids.teacher_version = teacher.version();
+      ids.weights_update = teacher.weights_update();
+      ASSIGN_OR_RETURN(teacher_work, adaptation::TeacherWork::Launch(
+                                         teacher_forward, scorer, *in.target, run.device, ids,
+                                         adaptation::OverlapTeacherEnabled()));
+      in.reliability_later = [&]() -> Result<const adaptation::ReliabilityMap*> {
+        ASSIGN_OR_RETURN(map, teacher_work->Map());
+        return &map;
+      };
     }
     ASSIGN_OR_RETURN(const adaptation::GateStats stats, student->Step(in));
     std::optional<training::GateDecision> decision;

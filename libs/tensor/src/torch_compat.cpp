@@ -8,6 +8,7 @@
 #include <ATen/cuda/CUDAEvent.h>
 #include <ATen/cuda/CUDAGraph.h>
 #include <c10/cuda/CUDACachingAllocator.h>
+#include <c10/cuda/CUDAException.h>
 #include <c10/cuda/CUDAFunctions.h>
 #include <c10/cuda/CUDAGuard.h>
 #include <c10/cuda/CUDAStream.h>
@@ -16,6 +17,8 @@
 
 #include <atomic>
 #include <map>
+#include <string>
+#include <tuple>
 #include <mutex>
 #include <utility>
 
@@ -322,6 +325,105 @@ c10::cuda::CUDAStream SideStream(c10::DeviceIndex device, size_t i) {
 }  // namespace
 #endif
 
+#ifdef COLON3R_WITH_CUDA
+namespace {
+// A non-blocking stream of `device` of its own (not from LibTorch's pool of 32, which hands its
+// streams out in turn and so may give two lanes the same one), made once per (purpose, key) and
+// kept for the process.
+c10::cuda::CUDAStream DedicatedStream(c10::DeviceIndex device, const std::string& purpose,
+                                      int64_t key) {
+  static std::mutex mutex;
+  static std::map<std::tuple<int, std::string, int64_t>, c10::cuda::CUDAStream> streams;
+  std::lock_guard<std::mutex> lock(mutex);
+  const auto id = std::make_tuple(static_cast<int>(device), purpose, key);
+  auto it = streams.find(id);
+  if (it == streams.end()) {
+    const c10::cuda::CUDAGuard guard(device);
+    cudaStream_t raw = nullptr;
+    C10_CUDA_CHECK(cudaStreamCreateWithFlags(&raw, cudaStreamNonBlocking));
+    it = streams.emplace(id, c10::cuda::getStreamFromExternal(raw, device)).first;
+  }
+  return it->second;
+}
+}  // namespace
+#endif
+
+struct ForkedWork::State {
+#ifdef COLON3R_WITH_CUDA
+  c10::DeviceIndex device = 0;
+  at::cuda::CUDAEvent done;
+  bool joined = false;
+#endif
+};
+
+ForkedWork::ForkedWork() = default;
+ForkedWork::ForkedWork(ForkedWork&&) noexcept = default;
+ForkedWork& ForkedWork::operator=(ForkedWork&& other) noexcept {
+  if (this != &other) {
+    (void)Join();
+    state_ = std::move(other.state_);
+  }
+  return *this;
+}
+ForkedWork::~ForkedWork() { (void)Join(); }
+bool ForkedWork::forked() const { return state_ != nullptr; }
+
+Result<ForkedWork> ForkedWork::Launch(const at::Device& device,
+                                      const std::function<Status()>& launch) {
+  ForkedWork work;
+#ifdef COLON3R_WITH_CUDA
+  if (device.is_cuda()) {
+    try {
+      const c10::cuda::CUDAGuard device_guard(device);
+      const c10::DeviceIndex index = c10::cuda::current_device();
+      const c10::cuda::CUDAStream fork = DedicatedStream(index, "fork", 0);
+      at::cuda::CUDAEvent start;
+      start.record(c10::cuda::getCurrentCUDAStream(index));
+      start.block(fork);
+      work.state_ = std::make_unique<State>();
+      work.state_->device = index;
+      {
+        const c10::cuda::CUDAStreamGuard on_fork(fork);
+        RETURN_IF_ERROR(launch());
+      }
+      work.state_->done.record(fork);
+      return work;
+    } catch (const c10::Error& e) {
+      return InternalError(std::string("ForkedWork: ") + e.what_without_backtrace());
+    }
+  }
+#endif
+  (void)device;
+  RETURN_IF_ERROR(launch());
+  return work;
+}
+
+Status ForkedWork::Join() noexcept {
+#ifdef COLON3R_WITH_CUDA
+  if (state_ == nullptr || state_->joined) return OkStatus();
+  try {
+    // An event never recorded (launch failed) has nothing to wait for: block() is then a no-op.
+    state_->done.block(c10::cuda::getCurrentCUDAStream(state_->device));
+    state_->joined = true;
+  } catch (const c10::Error& e) {
+    return InternalError(std::string("ForkedWork: join failed: ") + e.what_without_backtrace());
+  }
+#endif
+  return OkStatus();
+}
+
+Status ForkedWork::Wait() noexcept {
+#ifdef COLON3R_WITH_CUDA
+  if (state_ == nullptr) return OkStatus();
+  try {
+    state_->done.synchronize();
+  } catch (const c10::Error& e) {
+    return InternalError(std::string("ForkedWork: wait failed: ") + e.what_without_backtrace());
+  }
+#endif
+  return OkStatus();
+}
+
 void RunConcurrently(const at::Device& device, const std::vector<std::function<void()>>& branches) {
 #ifdef COLON3R_WITH_CUDA
   if (device.is_cuda() && branches.size() > 1) {
@@ -413,16 +515,9 @@ bool CudaGraph::captured() const { return impl_->captured; }
 #ifdef COLON3R_WITH_CUDA
 namespace {
 
-// The one capture stream of `device` (see CudaGraph).
-c10::cuda::CUDAStream CaptureStream(c10::DeviceIndex device) {
-  static std::mutex mutex;
-  static std::map<c10::DeviceIndex, c10::cuda::CUDAStream> streams;
-  std::lock_guard<std::mutex> lock(mutex);
-  auto it = streams.find(device);
-  if (it == streams.end()) {
-    it = streams.emplace(device, c10::cuda::getStreamFromPool(false, device)).first;
-  }
-  return it->second;
+// The capture stream of captures called from `calling` (see CudaGraph).
+c10::cuda::CUDAStream CaptureStream(const c10::cuda::CUDAStream& calling) {
+  return DedicatedStream(calling.device_index(), "capture", calling.id());
 }
 
 }  // namespace
@@ -441,7 +536,7 @@ Status CudaGraph::Capture(const std::function<Status()>& body, int warmup,
     c10::cuda::device_synchronize();
     auto pool = share_pool_with != nullptr ? share_pool_with->impl_->graph.pool()
                                            : decltype(impl_->graph.pool()){0, 0};
-    c10::cuda::CUDAStream stream = CaptureStream(c10::cuda::current_device());
+    c10::cuda::CUDAStream stream = CaptureStream(c10::cuda::getCurrentCUDAStream());
     {
       c10::cuda::CUDAStreamGuard guard(stream);
 #if COLON3R_TORCH_AT_LEAST(2, 0)

@@ -10,6 +10,7 @@
 #include <ATen/ATen.h>
 
 #include <cstdint>
+#include <functional>
 #include <list>
 #include <map>
 #include <memory>
@@ -93,6 +94,9 @@ struct StudentInputs {
   const data::WindowTensors* target = nullptr;  // null in source-only mode
   int64_t target_index = -1;
   const ReliabilityMap* reliability = nullptr;  // the teacher side of `target`
+  // Instead of `reliability`: called once, when the target terms need the map, after the source
+  // terms are queued (a teacher still running beside them: TeacherWork::Map).
+  std::function<Result<const ReliabilityMap*>()> reliability_later;
 };
 
 class StudentTrainer {

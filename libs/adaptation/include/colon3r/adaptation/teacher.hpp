@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -21,6 +22,7 @@
 #include "colon3r/model/parameter_groups.hpp"
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/reliability/options.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 #include "colon3r/training/gate.hpp"
 
 namespace colon3r::adaptation {
@@ -78,14 +80,59 @@ class TeacherScorer {
   // How many window shapes are scored by a captured graph (0: all eager).
   int64_t graphs() const;
 
- private:
+  // Score in two halves, so that other device work can be queued between them (TeacherWork).
+  // Launch queues a graphed shape's scoring on the current stream and returns without waiting
+  // for the device; with `copy_checks` its checks are also copied to pinned host memory, which
+  // the caller must let finish (ForkedWork::Wait) before Finish. Any other shape it scores in
+  // full. Finish builds the map on the current stream, which must by then be ordered after the
+  // launch (the same stream, or ForkedWork::Join). Score is Finish(Launch(.., false)).
   struct Graph;
+  struct Pending {
+    ReliabilityMap map;       // the result, when `graph` is null
+    Graph* graph = nullptr;   // the replayed graph, whose outputs Finish copies
+    at::Tensor host_checks;   // with copy_checks: the checks' pinned copy (else read in Finish)
+    TeacherPrediction prediction;  // its ids stamp the map
+  };
+  Result<Pending> Launch(const data::WindowTensors& window, const TeacherPrediction& prediction,
+                         bool copy_checks);
+  Result<ReliabilityMap> Finish(Pending pending);
+
+ private:
   reliability::ReliabilityOptions options_;
   TargetCamera camera_;
   at::Device device_;
   bool graphs_enabled_;
   std::string log_name_;
   std::map<std::vector<int64_t>, std::unique_ptr<Graph>> graphs_;  // null: capture failed
+};
+
+// Whether TeacherWork overlaps the teacher with the student's source terms on a CUDA device:
+// COLON3R_OVERLAP_TEACHER=on / 1; off while unset, until its GPU test has run.
+bool OverlapTeacherEnabled();
+// Overrides the switch for the process (the GPU test and the bench's A/B).
+void SetOverlapTeacher(bool enabled);
+
+// The teacher's part of update k in one process: PredictTeacher through `forward`, then
+// `scorer`'s map of it. With `overlap` on a CUDA device it is queued on the fork stream
+// (ForkedWork), after the current stream's work so far (the last update's EMA step, which this
+// teacher must see), and Launch returns without waiting for it, so that what the caller queues
+// next (the student's source terms, which do not need the map) runs on the device beside it.
+// Map() then makes the current stream wait for it, waits on the host for its checks alone and
+// builds the map. Lockstep either way: the teacher of update k and the same kernels, so the same
+// map as in turn. Without `overlap` Launch does it all on the current stream. `ids` carries the
+// prediction's stamps (update, window, teacher version, weights' update; its tensors unread).
+// Map() once.
+class TeacherWork {
+ public:
+  static Result<TeacherWork> Launch(const ModelForward& forward, TeacherScorer& scorer,
+                                    const data::WindowTensors& window, const at::Device& device,
+                                    const TeacherPrediction& ids, bool overlap);
+  Result<ReliabilityMap> Map();
+
+ private:
+  TeacherScorer* scorer_ = nullptr;
+  std::optional<TeacherScorer::Pending> pending_;
+  ForkedWork work_;
 };
 
 // The teacher's trainable tensors (LoRA + heads) and their version. `tensors` are the tensors the

@@ -126,15 +126,44 @@ void* CurrentCudaStream();
 // later reuse of its memory). A branch that throws leaves the others unrun.
 void RunConcurrently(const at::Device& device, const std::vector<std::function<void()>>& branches);
 
+// Work queued on a side stream of a CUDA device while the current stream goes on: Launch runs
+// `launch` (which only queues device work, or reads on its own stream) with the device's fork
+// stream current, after the current stream's work so far (the fork stream waits for it); what
+// the caller queues next on its stream may then run on the device beside it. Join makes the
+// current stream wait for the forked work (the host does not wait); Wait makes the host wait for
+// it alone (not for the current stream's later work). On the CPU `launch` simply runs and both
+// are no-ops (their Status: a CUDA error). The fork stream is one dedicated non-blocking stream per device, apart from
+// LibTorch's pool (so no other lane's work, nor its cuBLAS workspace, is on it). One thread:
+// the forked work and the caller's are queued in turn, never at once. A ForkedWork destroyed
+// unjoined joins (so that memory the current stream frees later is not reused under it).
+class ForkedWork {
+ public:
+  static Result<ForkedWork> Launch(const at::Device& device, const std::function<Status()>& launch);
+  ForkedWork();
+  ~ForkedWork();
+  ForkedWork(ForkedWork&&) noexcept;
+  ForkedWork& operator=(ForkedWork&&) noexcept;
+  Status Join() noexcept;
+  Status Wait() noexcept;
+  // Whether the work runs on a fork stream (a CUDA device), not in place.
+  bool forked() const;
+
+ private:
+  struct State;
+  std::unique_ptr<State> state_;
+};
+
 // A CUDA graph of a fixed-shape computation (LibTorch's at::cuda::CUDAGraph). Capture runs
 // `body` `warmup` times on a side stream (cuBLAS / cuDNN handles, kernel selection), then once
 // more under stream capture; Replay re-launches the captured kernels on the current stream,
 // reading and writing the very device memory the captured run used (inputs copied into the
 // tensors the body read; outputs are the tensors it produced). The body must not synchronise
 // with the host nor copy from host memory. Without CUDA: Unavailable.
-// Every capture of the process runs on one capture stream per device: a backward captured on
-// another stream than its forward's would run its autograd nodes, which follow the streams of
-// the forward, outside the capture. With `share_pool_with` (a graph captured before), the capture
+// The captures called from one stream run on one capture stream (dedicated, per device and
+// calling stream): a backward captured on another stream than its forward's would run its
+// autograd nodes, which follow the streams of the forward, outside the capture. Graphs captured
+// from different streams (a ForkedWork's and the main one) have different cuBLAS workspaces, so
+// they may replay at once. With `share_pool_with` (a graph captured before), the capture
 // allocates from that graph's memory pool, so that graphs replayed in turn (a forward, then its
 // backward, which reads what the forward saved) keep one working set.
 class CudaGraph {
