@@ -46,9 +46,10 @@ Result<TeacherPrediction> PredictTeacher(const ModelForward& forward,
 
 namespace {
 
-// Off until its GPU test has run (StudentStepTest.CudaTeacherScorerGraphScoresAsScoreTeacher):
-// COLON3R_CUDA_GRAPH_RELIABILITY=on turns it on (tools/gpu/bench.sh does, for its A/B).
-ProcessSwitch g_reliability_graphs{"COLON3R_CUDA_GRAPH_RELIABILITY", /*unset=*/false};
+// On by default since its GPU test passed on an H100 (StudentStepTest.
+// CudaTeacherScorerGraphScoresAsScoreTeacher, 2026-12-24, seventh session): the reliability of
+// `small`'s window 5.9 -> 1.6 ms per update. COLON3R_CUDA_GRAPH_RELIABILITY=off turns it off.
+ProcessSwitch g_reliability_graphs{"COLON3R_CUDA_GRAPH_RELIABILITY", /*unset=*/true};
 
 // What ScoreTeacher scores: the prediction's geometry and the window's images on the device.
 struct WindowGeometryOnDevice {
@@ -256,7 +257,8 @@ Result<TeacherScorer::Pending> TeacherScorer::Launch(const data::WindowTensors& 
   if (copy_checks) {
     try {
       const at::Tensor& stats = pending.graph->stats;
-      pending.host_checks = at::empty(stats.sizes(), stats.options().device(at::kCPU).pinned_memory(true));
+      pending.host_checks =
+          at::empty(stats.sizes(), stats.options().device(at::kCPU).pinned_memory(true));
       pending.host_checks.copy_(stats, /*non_blocking=*/true);
     } catch (const c10::Error& e) {
       return InternalError(std::string("TeacherScorer: checks' copy failed: ") +

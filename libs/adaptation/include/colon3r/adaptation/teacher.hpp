@@ -51,9 +51,8 @@ Result<ReliabilityMap> ScoreTeacher(const data::WindowTensors& window,
                                     const reliability::ReliabilityOptions& options,
                                     const at::Device& device);
 
-// Whether run.cuda_graph_training also captures the teacher reliability (TeacherScorer):
-// COLON3R_CUDA_GRAPH_RELIABILITY=on / 1; off while unset, until its GPU test has run on a device
-// (it was written in a session whose device calls could not start a machine).
+// Whether run.cuda_graph_training also captures the teacher reliability (TeacherScorer): on
+// unless COLON3R_CUDA_GRAPH_RELIABILITY=off / 0.
 bool ReliabilityGraphsEnabled();
 // Overrides the switch for the process (the GPU test); read by each TeacherScorer it constructs.
 void SetReliabilityGraphs(bool enabled);

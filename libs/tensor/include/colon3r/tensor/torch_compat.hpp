@@ -132,10 +132,11 @@ void RunConcurrently(const at::Device& device, const std::vector<std::function<v
 // the caller queues next on its stream may then run on the device beside it. Join makes the
 // current stream wait for the forked work (the host does not wait); Wait makes the host wait for
 // it alone (not for the current stream's later work). On the CPU `launch` simply runs and both
-// are no-ops (their Status: a CUDA error). The fork stream is one dedicated non-blocking stream per device, apart from
-// LibTorch's pool (so no other lane's work, nor its cuBLAS workspace, is on it). One thread:
-// the forked work and the caller's are queued in turn, never at once. A ForkedWork destroyed
-// unjoined joins (so that memory the current stream frees later is not reused under it).
+// are no-ops (their Status: a CUDA error). The fork stream is one dedicated non-blocking stream
+// per device, apart from LibTorch's pool (so no other lane's work, nor its cuBLAS workspace, is
+// on it). One thread: the forked work and the caller's are queued in turn, never at once. A
+// ForkedWork destroyed unjoined joins (so that memory the current stream frees later is not
+// reused under it).
 class ForkedWork {
  public:
   static Result<ForkedWork> Launch(const at::Device& device, const std::function<Status()>& launch);
