@@ -11,6 +11,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
 #include <map>
 #include <string>
@@ -1080,6 +1081,25 @@ TEST_F(StudentStepTest, CudaOverlappedTeacherTrainsAsTheTeacherInTurn) {
   // (Not the tensors entry by entry: AdamW's normalised steps turn rounding-level differences of
   // near-zero gradient entries into steps of the learning rate; the first H100 run of this test
   // found lora_B entries 1e-4 apart after three updates, with every statistic within its bound.)
+}
+
+TEST(TeacherSwitchesDeathTest, StartAsTheEnvironmentSays) {
+  // Both on by default since their GPU tests passed and they were measured (PERF.md, seventh
+  // session): the reliability's graph and the teacher beside the source terms.
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  const auto starts = [](const char* name, const char* value, bool (*enabled)()) {
+    setenv(name, value, 1);
+    std::exit(enabled() ? 1 : 2);
+  };
+  for (const auto& [name, enabled] :
+       {std::pair{"COLON3R_CUDA_GRAPH_RELIABILITY", &ReliabilityGraphsEnabled},
+        std::pair{"COLON3R_OVERLAP_TEACHER", &OverlapTeacherEnabled}}) {
+    SCOPED_TRACE(name);
+    EXPECT_EXIT(starts(name, "", enabled), ::testing::ExitedWithCode(1), "");
+    EXPECT_EXIT(starts(name, "on", enabled), ::testing::ExitedWithCode(1), "");
+    EXPECT_EXIT(starts(name, "0", enabled), ::testing::ExitedWithCode(2), "");
+    EXPECT_DEATH(starts(name, "maybe", enabled), "expected on, off, 1 or 0");
+  }
 }
 
 }  // namespace

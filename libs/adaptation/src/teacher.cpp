@@ -294,7 +294,9 @@ Result<ReliabilityMap> TeacherScorer::Finish(Pending pending) {
 }
 
 namespace {
-ProcessSwitch g_overlap_teacher{"COLON3R_OVERLAP_TEACHER", /*unset=*/false};
+// On by default since measured with its GPU test passing (PERF.md, 2026-12-24, seventh session,
+// H100): small, bf16-heads, graphs: 50.3 -> 47.5 ms per update (19.88 -> 21.06 updates/s).
+ProcessSwitch g_overlap_teacher{"COLON3R_OVERLAP_TEACHER", /*unset=*/true};
 }  // namespace
 
 bool OverlapTeacherEnabled() { return g_overlap_teacher.Enabled(); }

@@ -105,8 +105,8 @@ class TeacherScorer {
   std::map<std::vector<int64_t>, std::unique_ptr<Graph>> graphs_;  // null: capture failed
 };
 
-// Whether TeacherWork overlaps the teacher with the student's source terms on a CUDA device:
-// COLON3R_OVERLAP_TEACHER=on / 1; off while unset, until its GPU test has run.
+// Whether colon3r adapt overlaps the teacher with the student's source terms on a CUDA device
+// (TeacherWork): on unless COLON3R_OVERLAP_TEACHER=off / 0.
 bool OverlapTeacherEnabled();
 // Overrides the switch for the process (the GPU test and the bench's A/B).
 void SetOverlapTeacher(bool enabled);
