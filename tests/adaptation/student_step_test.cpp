@@ -964,12 +964,9 @@ Result<LoopOutcome> TrainThreeUpdates(const AdaptationRun& run, const data::Wind
     in.source_indices = {0};
     in.target = &target;
     in.target_index = 0;
-    TeacherPrediction ids;
-    ids.update = k;
-    ids.teacher_version = teacher.state.version();
-    ids.weights_update = teacher.state.weights_update();
     ASSIGN_OR_RETURN(TeacherWork work,
-                     TeacherWork::Launch(forward, scorer, target, run.device, ids, overlap));
+                     TeacherWork::Launch(forward, scorer, target, run.device,
+                                         TeacherStamps(k, 0, teacher.state), overlap));
     ReliabilityMap map;
     if (later) {
       in.reliability_later = [&]() -> Result<const ReliabilityMap*> {
@@ -1027,11 +1024,10 @@ TEST_F(StudentStepTest, ATeacherWorkGivesItsMapOnce) {
   ASSERT_OK_AND_ASSIGN(const AdaptationRun run, Run("colon3r"));
   ASSERT_OK_AND_ASSIGN(Teacher teacher, LoadTeacherWithState(run));
   TeacherScorer scorer = TeacherScorer::ForRun(run, "test");
-  TeacherPrediction ids;
-  ids.update = 4;
   ASSERT_OK_AND_ASSIGN(TeacherWork work,
                        TeacherWork::Launch(FrozenForward(teacher.model, run), scorer, target_,
-                                           run.device, ids, /*overlap=*/true));
+                                           run.device, TeacherStamps(4, 0, teacher.state),
+                                           /*overlap=*/true));
   ASSERT_OK_AND_ASSIGN(const ReliabilityMap map, work.Map());
   EXPECT_EQ(map.update, 4);
   EXPECT_TRUE(map.usable);

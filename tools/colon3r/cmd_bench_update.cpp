@@ -149,6 +149,28 @@ Result<adaptation::ReliabilityMap> TeacherSide(Bench& b, int64_t k,
   return map;
 }
 
+// The teacher's side of update k launched beside the source terms (TeacherWork, as colon3r adapt
+// runs it): the host's launch time into *launch_ms (its device time falls in the student step),
+// both teacher phases closed by `phase_done`.
+Result<adaptation::TeacherWork> TeacherBeside(Bench& b, int64_t k,
+                                              const adaptation::StudentInputs& in,
+                                              double* launch_ms,
+                                              const std::function<void()>& phase_done) {
+  const auto t = Clock::now();
+  std::optional<adaptation::TeacherWork> work;
+  {
+    RECORD_USER_SCOPE("colon3r::teacher_launch");
+    ASSIGN_OR_RETURN(work, adaptation::TeacherWork::Launch(
+                               b.teacher_forward, *b.scorer, *in.target, b.run.device,
+                               adaptation::TeacherStamps(k, in.target_index, b.teacher.state),
+                               /*overlap=*/true));
+  }
+  *launch_ms = std::chrono::duration<double, std::milli>(Clock::now() - t).count();
+  phase_done();
+  phase_done();
+  return std::move(*work);
+}
+
 // Update k, each phase timed on the host (a phase's reads wait for its work); `timed` adds it to
 // `phases`. With `census`, the operators of each phase are counted instead (OpCensus; its
 // callbacks cost time, so that update is not timed).
@@ -172,34 +194,18 @@ Status TimeUpdate(Bench& b, int64_t k, bool timed, Phases& phases, bool census =
   adaptation::ReliabilityMap map;
   double predict = 0, score = 0;
   std::optional<adaptation::TeacherWork> overlapped;
-  if (run.traits.target && b.overlap) {
-    // Launched beside the source terms (TeacherWork): the host's launch time here, the device's
-    // teacher time inside the student step, as in colon3r adapt.
+  if (run.traits.target) {
     in.target_index = b.sampler->Target(k);
     in.target = &b.target.window(in.target_index);
-    const auto t = Clock::now();
-    adaptation::TeacherPrediction ids;
-    ids.update = k;
-    ids.window_index = in.target_index;
-    ids.teacher_version = b.teacher.state.version();
-    ids.weights_update = b.teacher.state.weights_update();
-    {
-      RECORD_USER_SCOPE("colon3r::teacher_launch");
-      ASSIGN_OR_RETURN(overlapped, adaptation::TeacherWork::Launch(b.teacher_forward, *b.scorer,
-                                                                   *in.target, run.device, ids,
-                                                                   /*overlap=*/true));
-    }
-    predict = std::chrono::duration<double, std::milli>(Clock::now() - t).count();
-    phase_done();
-    phase_done();
+  }
+  if (run.traits.target && b.overlap) {
+    ASSIGN_OR_RETURN(overlapped, TeacherBeside(b, k, in, &predict, phase_done));
     in.reliability_later = [&]() -> Result<const adaptation::ReliabilityMap*> {
       RECORD_USER_SCOPE("colon3r::teacher_join");
       ASSIGN_OR_RETURN(map, overlapped->Map());
       return &map;
     };
   } else if (run.traits.target) {
-    in.target_index = b.sampler->Target(k);
-    in.target = &b.target.window(in.target_index);
     ASSIGN_OR_RETURN(map, TeacherSide(b, k, in, &predict, &score, phase_done));
     in.reliability = &map;
   } else {

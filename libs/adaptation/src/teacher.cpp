@@ -364,6 +364,15 @@ void TeacherState::Restore(int64_t last_update, int64_t version, int64_t weights
   weights_update_ = weights_update;
 }
 
+TeacherPrediction TeacherStamps(int64_t update, int64_t window_index, const TeacherState& state) {
+  TeacherPrediction ids;
+  ids.update = update;
+  ids.window_index = window_index;
+  ids.teacher_version = state.version();
+  ids.weights_update = state.weights_update();
+  return ids;
+}
+
 model::NamedTensors CloneTensors(const model::NamedTensors& tensors) {
   model::NamedTensors out;
   out.reserve(tensors.size());

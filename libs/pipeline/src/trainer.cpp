@@ -285,14 +285,11 @@ Result<TrainResult> Adapt(const config::Colon3rConfig& config, const TrainOption
       in.target_index = sampler.Target(k);
       in.target = &target.window(in.target_index);
       // The teacher of update k, beside the student's source terms where it overlaps.
-      adaptation::TeacherPrediction ids;
-      ids.update = k;
-      ids.window_index = in.target_index;
-      ids.teacher_version = teacher.version();
-      ids.weights_update = teacher.weights_update();
-      ASSIGN_OR_RETURN(teacher_work, adaptation::TeacherWork::Launch(
-                                         teacher_forward, scorer, *in.target, run.device, ids,
-                                         adaptation::OverlapTeacherEnabled()));
+      ASSIGN_OR_RETURN(teacher_work,
+                       adaptation::TeacherWork::Launch(
+                           teacher_forward, scorer, *in.target, run.device,
+                           adaptation::TeacherStamps(k, in.target_index, teacher),
+                           adaptation::OverlapTeacherEnabled()));
       in.reliability_later = [&]() -> Result<const adaptation::ReliabilityMap*> {
         ASSIGN_OR_RETURN(map, teacher_work->Map());
         return &map;

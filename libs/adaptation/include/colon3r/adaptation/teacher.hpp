@@ -161,6 +161,10 @@ class TeacherState {
   int64_t version_ = 0, weights_update_ = 0, last_update_ = 0;
 };
 
+// The stamps of update k's teacher prediction of target window `window_index` by `state`'s
+// teacher (TeacherWork::Launch's `ids`; no tensors).
+TeacherPrediction TeacherStamps(int64_t update, int64_t window_index, const TeacherState& state);
+
 // Detached clones of `tensors` (a shadow teacher from the student's initial trainable tensors).
 model::NamedTensors CloneTensors(const model::NamedTensors& tensors);
 
