@@ -537,6 +537,19 @@ TEST(ConcurrentHeadsSwitchDeathTest, StartsAsTheEnvironmentSays) {
   EXPECT_DEATH(starts("maybe"), "COLON3R_CONCURRENT_HEADS=\"maybe\": expected on, off, 1 or 0");
 }
 
+TEST(ConcurrentHeadsSwitchDeathTest, TrainingHeadsStartAsTheEnvironmentSays) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  auto starts = [](const char* value) {
+    setenv("COLON3R_CONCURRENT_TRAINING_HEADS", value, 1);
+    std::exit(ConcurrentTrainingHeadsEnabled() ? 1 : 2);
+  };
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(2), "");  // off until measured
+  EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("0"), ::testing::ExitedWithCode(2), "");
+  EXPECT_DEATH(starts("yes"),
+               "COLON3R_CONCURRENT_TRAINING_HEADS=\"yes\": expected on, off, 1 or 0");
+}
+
 INSTANTIATE_TEST_SUITE_P(Shapes, CudaPrecision,
                          ::testing::Values(std::make_tuple(1, 224, 224),
                                            std::make_tuple(4, 224, 294),

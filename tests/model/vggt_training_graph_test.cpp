@@ -169,6 +169,80 @@ TEST_F(CudaTrainingGraph, BackwardOfAnOverwrittenReplayThrowsAndNoGradReplaysAre
   EXPECT_NE(wrong.status().message().find("captured for"), std::string::npos);
 }
 
+// The heads on side streams with autograd on (COLON3R_CONCURRENT_TRAINING_HEADS): the forward
+// and the backward, eager and graph-replayed, in float32 and under the official bf16 autocast,
+// against the serial order on the same weights and inputs over three rounds of in-place steps.
+// The same kernels in another order, so the replay bounds above (outputs 1e-5 of their scale,
+// gradients 1e-4 of their largest entry: the backward's atomics, e.g. the upsampling's, may sum
+// in another order); a missing stream join or a reused block shows as errors of order one.
+TEST_F(CudaTrainingGraph, ConcurrentTrainingHeadsEqualTheSerialOrder) {
+  const ExactConvolutionsScope exact;
+  struct Restore {  // the process-wide switches as they were, also after a failed assertion
+    bool heads = ConcurrentHeadsEnabled();
+    bool training = ConcurrentTrainingHeadsEnabled();
+    ~Restore() {
+      SetConcurrentHeads(heads);
+      SetConcurrentTrainingHeads(training);
+    }
+  } restore;
+  SetConcurrentHeads(true);
+  const std::vector<int64_t> shape = {2, 3, 3, 28, 42};
+  VggtForwardOptions autocast;
+  autocast.autocast_dtype = at::kBFloat16;
+  const std::vector<std::pair<const char*, VggtForwardOptions>> precisions = {{"f32", {}},
+                                                                              {"bf16", autocast}};
+  std::vector<std::unique_ptr<VggtTrainingGraph>> graphs;
+  SetConcurrentTrainingHeads(true);
+  for (const auto& [name, options] : precisions) {  // captured first (see the bf16-heads test)
+    auto graph = VggtTrainingGraph::Capture(model_, shape, options);
+    ASSERT_TRUE(graph.ok()) << name << ": " << graph.status().message();
+    graphs.push_back(std::move(*graph));
+  }
+  const std::vector<at::Tensor>& trainable = graphs.front()->trainable();
+  const auto gradients = [&](const VggtOutput& out) {
+    return Gradients({ProbeLoss(out)}, trainable);
+  };
+  const auto expect_near = [&](const VggtOutput& out, const std::vector<at::Tensor>& grads,
+                               const VggtOutput& ref, const std::vector<at::Tensor>& ref_grads,
+                               double out_bound, double grad_bound) {
+    EXPECT_LE(MaxRelativeError(out.depth, ref.depth), out_bound);
+    EXPECT_LE(MaxRelativeError(out.depth_conf, ref.depth_conf), out_bound);
+    EXPECT_LE(MaxRelativeError(out.world_points, ref.world_points), out_bound);
+    EXPECT_LE(MaxRelativeError(out.world_points_conf, ref.world_points_conf), out_bound);
+    EXPECT_LE(MaxRelativeError(out.pose_enc, ref.pose_enc), out_bound);
+    ASSERT_EQ(grads.size(), ref_grads.size());
+    for (size_t i = 0; i < grads.size(); ++i) {
+      ASSERT_EQ(grads[i].defined(), ref_grads[i].defined()) << "trainable " << i;
+      if (!grads[i].defined()) continue;
+      EXPECT_LE(MaxRelativeError(grads[i], ref_grads[i]), grad_bound) << "trainable " << i;
+    }
+  };
+  for (uint64_t round = 0; round < 3; ++round) {
+    for (size_t p = 0; p < precisions.size(); ++p) {
+      SCOPED_TRACE(std::string(precisions[p].first) + ", round " + std::to_string(round));
+      const at::Tensor images = Images(shape, 200 + round);
+      SetConcurrentTrainingHeads(false);
+      auto serial = model_->Forward(images, precisions[p].second);
+      ASSERT_TRUE(serial.ok()) << serial.status().message();
+      const std::vector<at::Tensor> serial_grads = gradients(*serial);
+      SetConcurrentTrainingHeads(true);
+      auto concurrent = model_->Forward(images, precisions[p].second);
+      ASSERT_TRUE(concurrent.ok()) << concurrent.status().message();
+      ASSERT_TRUE(at::isfinite(concurrent->depth).all().item<bool>());
+      expect_near(*concurrent, gradients(*concurrent), *serial, serial_grads, 1e-5, 1e-4);
+      auto replayed = graphs[p]->Forward(images);
+      ASSERT_TRUE(replayed.ok()) << replayed.status().message();
+      expect_near(*replayed, gradients(*replayed), *serial, serial_grads, 1e-5, 1e-4);
+      if (p + 1 == precisions.size()) {  // a step in place, which the next round must read
+        c10::NoGradGuard no_grad;
+        for (size_t i = 0; i < trainable.size(); ++i) {
+          if (serial_grads[i].defined()) trainable[i].sub_(1e-3 * serial_grads[i].sign());
+        }
+      }
+    }
+  }
+}
+
 // The whole gradient (every trainable tensor's, concatenated) against the float32 one:
 // ||g - g_ref|| / ||g_ref||.
 double GradientError(const std::vector<at::Tensor>& grads,

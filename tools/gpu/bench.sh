@@ -16,7 +16,8 @@
 #            the teacher reliability eager (COLON3R_CUDA_GRAPH_RELIABILITY=off), *-bf16h the precision
 #            bf16-heads (the DPT heads under autocast too), *-cudnnb cuDNN's benchmark mode
 #            (COLON3R_CUDNN_BENCHMARK=on), *-overlap the teacher beside the student's source terms
-#            (COLON3R_OVERLAP_TEACHER=on); COLON3R_BENCH_TRACE=1
+#            (COLON3R_OVERLAP_TEACHER=on), *-trheads the student's heads on three streams in the
+#            forward and the backward (COLON3R_CONCURRENT_TRAINING_HEADS=on); COLON3R_BENCH_TRACE=1
 #            adds a Kineto trace of one more update per variant, summarised by
 #            tools/gpu/trace_summary.py);
 #   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the heads'
@@ -122,6 +123,8 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
         rel_graphs=${COLON3R_CUDA_GRAPH_RELIABILITY:-on}; case "$variant" in *-eagerrel*) rel_graphs=off ;; esac
         # *-overlap*: the teacher beside the student's source terms (COLON3R_OVERLAP_TEACHER).
         overlap=off; case "$variant" in *-overlap*) overlap=${COLON3R_OVERLAP_TEACHER:-on} ;; esac
+        # *-trheads*: the student's heads on three streams (unless switched off for the call).
+        trheads=off; case "$variant" in *-trheads*) trheads=${COLON3R_CONCURRENT_TRAINING_HEADS:-on} ;; esac
         # Nothing is graphed without run.cuda_graph_training.
         [ "$graphs" = true ] || { source_graphs=off; rel_graphs=off; }
         cat > "$D/$variant.pbtxt" <<CFG
@@ -141,13 +144,14 @@ data {
 run { dir: "$D/run-$variant" device: "cuda" precision: "$precision" activation_checkpointing: $ckpt
   batch_source_microbatches: $batch cuda_graph_training: $graphs }
 CFG
-        echo "### $variant (run.precision $precision, activation checkpointing $ckpt, batched source $batch, CUDA graphs $graphs, source losses graphed $source_graphs, reliability graphed $rel_graphs, cuDNN benchmark $cudnn_benchmark, teacher overlapped $overlap)"
+        echo "### $variant (run.precision $precision, activation checkpointing $ckpt, batched source $batch, CUDA graphs $graphs, source losses graphed $source_graphs, reliability graphed $rel_graphs, cuDNN benchmark $cudnn_benchmark, teacher overlapped $overlap, training heads concurrent $trheads)"
         # A variant that fails (out of memory, a capture error) leaves the others their turn.
         # COLON3R_BENCH_TRACE=1: a Kineto trace of one more update, summarised (GPU busy share of
         # its span, kernel time per family: where a graph-replayed update's time goes).
         trace=(); [ "${COLON3R_BENCH_TRACE:-0}" = 1 ] && trace=(--trace "$D/trace-$variant.json")
         COLON3R_CUDA_GRAPH_SOURCE_LOSSES=$source_graphs COLON3R_CUDA_GRAPH_RELIABILITY=$rel_graphs \
           COLON3R_CUDNN_BENCHMARK=$cudnn_benchmark COLON3R_OVERLAP_TEACHER=$overlap \
+          COLON3R_CONCURRENT_TRAINING_HEADS=$trheads \
           "$BIN" bench-update --config "$D/$variant.pbtxt" --random-theta0 --updates "$updates" \
           --warmup 2 --json "$R/bench-update-$variant.json" "${trace[@]}" |
           tee "$R/bench-update-$variant.md" || echo "gpu/bench: update variant $variant failed (rc $?)"

@@ -168,9 +168,7 @@ Status SourceObjectiveGraph::BodyOrThrow() {
     const at::Tensor& o = l.at("objective");
     objective = objective.defined() ? objective + o : o;
   }
-  grads_ = torch::autograd::grad({objective.reshape({})}, parameters_, /*grad_outputs=*/{},
-                                 /*retain_graph=*/false, /*create_graph=*/false,
-                                 /*allow_unused=*/true);
+  grads_ = model::Gradients({objective.reshape({})}, parameters_);
   objective_ = objective.detach();
   return OkStatus();
 }

@@ -11,6 +11,7 @@
 #include "colon3r/core/check.hpp"
 #include "colon3r/model/lora.hpp"
 #include "colon3r/tensor/layout.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
 
 namespace colon3r::model {
 namespace {
@@ -132,13 +133,23 @@ Status AccumulateGradients(const at::Tensor& loss, const std::vector<at::Tensor>
   }
   if (parameters.empty()) return OkStatus();
   try {
-    const torch::autograd::variable_list grads =
-        torch::autograd::grad({loss.reshape({})}, parameters, /*grad_outputs=*/{}, retain_graph,
-                              /*create_graph=*/false, /*allow_unused=*/true);
+    const std::vector<at::Tensor> grads =
+        Gradients({loss.reshape({})}, parameters, /*grad_outputs=*/{}, retain_graph);
     return AddToGradients(grads, parameters);
   } catch (const c10::Error& e) {
     return InternalError(std::string("AccumulateGradients: ") + e.what_without_backtrace());
   }
+}
+
+std::vector<at::Tensor> Gradients(const std::vector<at::Tensor>& outputs,
+                                  const std::vector<at::Tensor>& inputs,
+                                  const std::vector<at::Tensor>& grad_outputs,
+                                  bool retain_graph) {
+  std::vector<at::Tensor> grads =
+      torch::autograd::grad(outputs, inputs, grad_outputs, retain_graph,
+                            /*create_graph=*/false, /*allow_unused=*/true);
+  if (!inputs.empty()) JoinConcurrentBranches(inputs.front().device(), grads);
+  return grads;
 }
 
 Status AddToGradients(const std::vector<at::Tensor>& grads,

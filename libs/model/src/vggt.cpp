@@ -220,8 +220,20 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
     if (options.camera) heads.emplace_back(camera);
     if (options.depth) heads.emplace_back(depth);
     if (options.points) heads.emplace_back(points);
-    if (reference.is_cuda() && !at::GradMode::is_enabled() && ConcurrentHeadsEnabled()) {
-      RunConcurrently(reference.device(), heads);
+    const bool training = at::GradMode::is_enabled();
+    if (reference.is_cuda() && ConcurrentHeadsEnabled() &&
+        (!training || ConcurrentTrainingHeadsEnabled())) {
+      if (!training) {
+        RunConcurrently(reference.device(), heads);
+      } else {
+        // Autograd runs each head's backward on its forward's stream, so the backward's heads
+        // overlap too; the memory crossing streams is marked for the caching allocator (the
+        // kept layers read by the side streams' heads, their outputs read by the losses here),
+        // and the backward joins the side streams (model::Gradients).
+        RunConcurrently(reference.device(), heads, aggregated.layers);
+        MarkUsedOnCurrentStream({out.depth, out.depth_conf, out.world_points,
+                                 out.world_points_conf});
+      }
     } else {
       for (const auto& head : heads) head();
     }
@@ -237,11 +249,18 @@ namespace {
 // 18.8 ms, 8 frames 125.4 -> 123.1 ms, 32 frames even; its GPU tests (equal to the serial order,
 // eager and graph-replayed; memory bounded) passed in the same call.
 ProcessSwitch g_concurrent_heads{"COLON3R_CONCURRENT_HEADS", /*unset=*/true};
+
+// Off until its GPU test and the A/B of bench-update have run (tools/gpu/bench.sh's *-trheads).
+ProcessSwitch g_concurrent_training_heads{"COLON3R_CONCURRENT_TRAINING_HEADS", /*unset=*/false};
 }  // namespace
 
 void SetConcurrentHeads(bool enabled) { g_concurrent_heads.Set(enabled); }
 
 bool ConcurrentHeadsEnabled() { return g_concurrent_heads.Enabled(); }
+
+void SetConcurrentTrainingHeads(bool enabled) { g_concurrent_training_heads.Set(enabled); }
+
+bool ConcurrentTrainingHeadsEnabled() { return g_concurrent_training_heads.Enabled(); }
 
 Result<std::shared_ptr<Vggt>> CreateVggt(const VggtConfig& config, uint64_t seed) {
   RETURN_IF_ERROR(config.Validate());

@@ -11,6 +11,7 @@
 
 #include "colon3r/core/safetensors.hpp"  // ShapeString
 #include "colon3r/core/switches.hpp"
+#include "colon3r/model/parameter_groups.hpp"
 
 namespace colon3r::model {
 namespace {
@@ -141,9 +142,7 @@ Status VggtTrainingGraph::CaptureGraphs() {
   RETURN_IF_ERROR(backward_graph_.Capture(
       [&]() -> Status {
         try {
-          grads_ = torch::autograd::grad(differentiable_outputs, trainable_, grad_outputs_,
-                                         /*retain_graph=*/false, /*create_graph=*/false,
-                                         /*allow_unused=*/true);
+          grads_ = Gradients(differentiable_outputs, trainable_, grad_outputs_);
         } catch (const c10::Error& e) {
           return StatusOfError("backward capture failed", e);
         }
@@ -166,8 +165,7 @@ Status VggtTrainingGraph::EagerForwardAndBackward() {
     }
   }
   try {
-    (void)torch::autograd::grad(outputs, trainable_, ones, /*retain_graph=*/false,
-                                /*create_graph=*/false, /*allow_unused=*/true);
+    (void)Gradients(outputs, trainable_, ones);
   } catch (const c10::Error& e) {
     return StatusOfError("warm-up backward failed", e);
   }

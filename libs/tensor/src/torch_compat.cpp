@@ -15,6 +15,7 @@
 #include <cuda_runtime_api.h>
 #endif
 
+#include <algorithm>
 #include <atomic>
 #include <map>
 #include <string>
@@ -424,17 +425,44 @@ Status ForkedWork::Wait() noexcept {
   return OkStatus();
 }
 
-void RunConcurrently(const at::Device& device, const std::vector<std::function<void()>>& branches) {
+#ifdef COLON3R_WITH_CUDA
+namespace {
+// The side streams RunConcurrently has used, per device: those a later join must reach.
+std::mutex g_used_side_streams_mutex;
+std::map<int, size_t> g_used_side_streams;
+
+void RecordOn(const at::Tensor& t, const c10::cuda::CUDAStream& stream) {
+  if (t.defined() && t.is_cuda() && t.has_storage() && t.storage().data_ptr().get() != nullptr) {
+    c10::cuda::CUDACachingAllocator::recordStream(t.storage().data_ptr(), stream);
+  }
+}
+
+bool Capturing(const c10::cuda::CUDAStream& stream) {
+  cudaStreamCaptureStatus status = cudaStreamCaptureStatusNone;
+  C10_CUDA_CHECK(cudaStreamIsCapturing(stream.stream(), &status));
+  return status == cudaStreamCaptureStatusActive;
+}
+}  // namespace
+#endif
+
+void RunConcurrently(const at::Device& device, const std::vector<std::function<void()>>& branches,
+                     const std::vector<at::Tensor>& shared) {
 #ifdef COLON3R_WITH_CUDA
   if (device.is_cuda() && branches.size() > 1) {
     const c10::cuda::CUDAGuard device_guard(device);
     const c10::DeviceIndex index = c10::cuda::current_device();
     const c10::cuda::CUDAStream current = c10::cuda::getCurrentCUDAStream(index);
+    {
+      const std::lock_guard<std::mutex> lock(g_used_side_streams_mutex);
+      size_t& used = g_used_side_streams[index];
+      used = std::max(used, branches.size() - 1);
+    }
     at::cuda::CUDAEvent fork;
     fork.record(current);
     std::vector<at::cuda::CUDAEvent> joins(branches.size());
     for (size_t i = 1; i < branches.size(); ++i) {
       const c10::cuda::CUDAStream side = SideStream(index, i);
+      for (const at::Tensor& t : shared) RecordOn(t, side);
       fork.block(side);
       {
         const c10::cuda::CUDAStreamGuard on_side(side);
@@ -448,7 +476,48 @@ void RunConcurrently(const at::Device& device, const std::vector<std::function<v
   }
 #endif
   (void)device;
+  (void)shared;
   for (const auto& branch : branches) branch();
+}
+
+void JoinConcurrentBranches(const at::Device& device, const std::vector<at::Tensor>& tensors) {
+#ifdef COLON3R_WITH_CUDA
+  if (!device.is_cuda()) return;
+  const c10::cuda::CUDAGuard device_guard(device);
+  const c10::DeviceIndex index = c10::cuda::current_device();
+  size_t used = 0;
+  {
+    const std::lock_guard<std::mutex> lock(g_used_side_streams_mutex);
+    const auto it = g_used_side_streams.find(index);
+    if (it != g_used_side_streams.end()) used = it->second;
+  }
+  const c10::cuda::CUDAStream current = c10::cuda::getCurrentCUDAStream(index);
+  // A capture may wait only on work it captured: a side stream outside it has nothing of it.
+  const bool capturing = Capturing(current);
+  for (size_t i = 1; i <= used; ++i) {
+    const c10::cuda::CUDAStream side = SideStream(index, i);
+    if (capturing && !Capturing(side)) continue;
+    at::cuda::CUDAEvent join;
+    join.record(side);
+    join.block(current);
+  }
+  for (const at::Tensor& t : tensors) RecordOn(t, current);
+#else
+  (void)device;
+  (void)tensors;
+#endif
+}
+
+void MarkUsedOnCurrentStream(const std::vector<at::Tensor>& tensors) {
+#ifdef COLON3R_WITH_CUDA
+  for (const at::Tensor& t : tensors) {
+    if (t.defined() && t.is_cuda()) {
+      RecordOn(t, c10::cuda::getCurrentCUDAStream(t.device().index()));
+    }
+  }
+#else
+  (void)tensors;
+#endif
 }
 
 void CudaSynchronize() {

@@ -92,6 +92,15 @@ Status FreezeForAdaptation(Vggt& model, const FreezeOptions& options = {});
 // parameter does not require grad; c10::Error becomes Internal.
 Status AccumulateGradients(const at::Tensor& loss, const std::vector<at::Tensor>& parameters,
                            bool retain_graph = false);
+// torch::autograd::grad (allow_unused, no create_graph) whose gradients are safe to read on the
+// current stream also when the forward ran the heads on side streams (Vggt::Forward with
+// COLON3R_CONCURRENT_TRAINING_HEADS): the side streams' backward work joined into the current
+// stream (JoinConcurrentBranches), also inside a graph capture. Every backward of a Vggt forward
+// goes through it. c10::Error propagates (callers turn it into their Status).
+std::vector<at::Tensor> Gradients(const std::vector<at::Tensor>& outputs,
+                                  const std::vector<at::Tensor>& inputs,
+                                  const std::vector<at::Tensor>& grad_outputs = {},
+                                  bool retain_graph = false);
 // AccumulateGradients' second half: scale * grads[i] added to parameters[i].grad() (created, a
 // copy, when undefined; grads[i] undefined: left as it was), each in its parameter's layout, in
 // two multi-tensor operators. The gradients may be memory that is overwritten later (a CUDA

@@ -132,6 +132,14 @@ class Vggt : public torch::nn::Module {
 // GPU tests.
 void SetConcurrentHeads(bool enabled);
 bool ConcurrentHeadsEnabled();
+// The same with autograd on (a training forward; COLON3R_CONCURRENT_HEADS on too): autograd
+// runs each head's backward on its forward's stream, so the heads' backward overlaps as well;
+// every backward of such a forward goes through model::Gradients, which joins the side streams.
+// Equal to the serial order up to the float rounding of the backward's atomics (GPU test
+// CudaTrainingGraph.ConcurrentTrainingHeadsEqualTheSerialOrder). Off unless
+// COLON3R_CONCURRENT_TRAINING_HEADS=on (or 1) until measured.
+void SetConcurrentTrainingHeads(bool enabled);
+bool ConcurrentTrainingHeadsEnabled();
 
 // A validated config -> a randomly initialised float32 CPU model (seeded).
 Result<std::shared_ptr<Vggt>> CreateVggt(const VggtConfig& config, uint64_t seed);

@@ -124,7 +124,23 @@ void* CurrentCudaStream();
 // them in turn (one thread), so the gain is the device's: independent work that alone would leave
 // SMs idle. Every tensor a branch reads must stay alive until this returns (the join orders the
 // later reuse of its memory). A branch that throws leaves the others unrun.
-void RunConcurrently(const at::Device& device, const std::vector<std::function<void()>>& branches);
+// With `shared` (tensors the side branches read that the caller's stream made): their memory is
+// marked as used by every side stream (record_stream), so that freeing them while a side
+// stream's work is still queued (a backward releasing what its nodes saved) does not let the
+// caching allocator hand it out first: what autograd needs when the branches record a graph.
+void RunConcurrently(const at::Device& device, const std::vector<std::function<void()>>& branches,
+                     const std::vector<at::Tensor>& shared = {});
+
+// After a backward through work that RunConcurrently put on side streams (autograd runs each
+// node on its forward's stream): the side streams' queued work joined into the current stream
+// (inside a graph capture only the side streams the capture reaches), and `tensors` (the
+// gradients) marked as used by the current stream, so that reading them there is ordered after
+// their writers and freeing them does not hand their memory to a side stream early. No-op on the
+// CPU.
+void JoinConcurrentBranches(const at::Device& device, const std::vector<at::Tensor>& tensors);
+
+// Tensors a side stream made that the current stream reads (record_stream on the current one).
+void MarkUsedOnCurrentStream(const std::vector<at::Tensor>& tensors);
 
 // Work queued on a side stream of a CUDA device while the current stream goes on: Launch runs
 // `launch` (which only queues device work, or reads on its own stream) with the device's fork
