@@ -235,9 +235,13 @@ class FusedQkNormRopeTest
     ASSERT_TRUE(SetAttentionBackend(AttentionBackend::kAll).ok());
   }
   // Back to what the process started with (COLON3R_FUSED_QK_NORM_ROPE may have switched it off).
-  void TearDown() override { SetFusedQkNormRope(enabled_at_start_); }
+  void TearDown() override {
+    SetFusedQkNormRope(enabled_at_start_);
+    SetQkNormRopeVectorised(vectorised_at_start_);
+  }
 
   const bool enabled_at_start_ = FusedQkNormRopeEnabled();
+  const bool vectorised_at_start_ = QkNormRopeVectorisedEnabled();
 };
 
 // The switch's start value comes from COLON3R_FUSED_QK_NORM_ROPE, read on first use: each case
@@ -254,6 +258,17 @@ TEST(FusedQkNormRopeSwitchDeathTest, StartsAsTheEnvironmentSays) {
   EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
   EXPECT_EXIT(starts("0"), ::testing::ExitedWithCode(2), "");
   EXPECT_DEATH(starts("no"), "COLON3R_FUSED_QK_NORM_ROPE=\"no\": expected on, off, 1 or 0");
+}
+
+TEST(FusedQkNormRopeSwitchDeathTest, VectorisedStartsAsTheEnvironmentSays) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  auto starts = [](const char* value) {
+    setenv("COLON3R_QK_NORM_ROPE_VECTORISED", value, 1);
+    std::exit(QkNormRopeVectorisedEnabled() ? 1 : 2);
+  };
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
+  EXPECT_DEATH(starts("v2"), "COLON3R_QK_NORM_ROPE_VECTORISED=\"v2\": expected on, off, 1 or 0");
 }
 
 TEST_P(FusedQkNormRopeTest, EqualsTheOperatorPath) {
@@ -289,17 +304,23 @@ TEST_P(FusedQkNormRopeTest, EqualsTheOperatorPath) {
     return layer.Forward(x.to(type), &rope).to(at::kFloat);
   };
   const at::Tensor exact = run(at::kFloat, false);
-  const at::Tensor fused32 = run(at::kFloat, true);
-  EXPECT_LE(MaxRelativeError(fused32, exact), 1e-5);
   // Mean absolute error over the mean magnitude: the max of a bf16 error is one element's luck.
   auto error = [&](const at::Tensor& a) {
     return ((a - exact).abs().mean() / exact.abs().mean()).item<double>();
   };
-  for (const at::ScalarType type : {at::kBFloat16, at::kHalf}) {
-    SCOPED_TRACE(c10::toString(type));
-    const double operators = error(run(type, false));
-    const double fused = error(run(type, true));
-    EXPECT_LE(fused, 1.25 * operators + 1e-3) << "operator path " << operators;
+  // Both kernels (the vectorised one falls back to the warp-per-row one where it does not apply,
+  // e.g. head_dim 100).
+  for (const bool vectorised : {true, false}) {
+    SCOPED_TRACE(vectorised ? "vectorised kernel" : "warp-per-row kernel");
+    SetQkNormRopeVectorised(vectorised);
+    const at::Tensor fused32 = run(at::kFloat, true);
+    EXPECT_LE(MaxRelativeError(fused32, exact), 1e-5);
+    for (const at::ScalarType type : {at::kBFloat16, at::kHalf}) {
+      SCOPED_TRACE(c10::toString(type));
+      const double operators = error(run(type, false));
+      const double fused = error(run(type, true));
+      EXPECT_LE(fused, 1.25 * operators + 1e-3) << "operator path " << operators;
+    }
   }
 }
 
@@ -328,7 +349,8 @@ INSTANTIATE_TEST_SUITE_P(Shapes, FusedQkNormRopeTest,
                                            std::make_tuple(3, 21, 2, 64, false),
                                            std::make_tuple(1, 700, 16, 64, true),
                                            std::make_tuple(2, 50, 3, 32, false),
-                                           std::make_tuple(1, 9, 1, 100, true)));
+                                           std::make_tuple(1, 9, 1, 100, true),
+                                           std::make_tuple(2, 1374, 16, 64, true)));
 
 // cuDNN's fused attention has bf16 / fp16 kernels only; under kCudnn a float32 call (VGGT's
 // camera trunk outside autocast, every call of a float32 model) takes memory-efficient attention

@@ -24,6 +24,9 @@
 #            two switches (off by default until measured) off, then the three heads on three
 #            CUDA streams (COLON3R_CONCURRENT_HEADS), channels-last token maps in the DPT heads
 #            (COLON3R_CHANNELS_LAST_HEADS), both: the A/B;
+#   kernel   the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the fused
+#            q/k norm + RoPE's vectorised kernel, then its warp-per-row kernel
+#            (COLON3R_QK_NORM_ROPE_VECTORISED=off): the A/B;
 #   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
 #            RoPE kernel on and off (its gain, and its error against float32), then the
 #            aggregator alone (no head): the heads are the difference;
@@ -42,7 +45,7 @@ ITERS=${COLON3R_BENCH_ITERS:-10}
 # The fused-kernel A/B: both, unless COLON3R_FUSED_QK_NORM_ROPE switched the kernel off.
 case "${COLON3R_FUSED_QK_NORM_ROPE:-on}" in off|0) FUSED=off ;; *) FUSED=on,off ;; esac
 mkdir -p "$D"
-for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceiling}; do
+for part in ${COLON3R_BENCH_PARTS:-predict heads kernel split update reliability ceiling}; do
   case "$part" in
     predict)
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda \
@@ -66,6 +69,15 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads split update reliability ceilin
           --precision bf16-heads --attention auto \
           --graph --iters "$ITERS" --warmup 3 --json "$R/bench-heads-$1-$2.json"
       done | tee "$R/bench-heads.md"
+      ;;
+    kernel)
+      for vectorised in on off; do
+        echo "kernel: COLON3R_QK_NORM_ROPE_VECTORISED=$vectorised"
+        COLON3R_QK_NORM_ROPE_VECTORISED=$vectorised "$BIN" bench-predict --config vggt_1b \
+          --frames "${COLON3R_BENCH_FRAMES:-1,8,32}" --device cuda --precision bf16-heads \
+          --attention auto --graph --iters "$ITERS" --warmup 3 \
+          --json "$R/bench-kernel-$vectorised.json"
+      done | tee "$R/bench-kernel.md"
       ;;
     split)
       "$BIN" bench-predict --config vggt_1b --frames 1,8,32 --device cuda --precision bf16-heads \
@@ -162,7 +174,7 @@ CFG
         fi
       done
       ;;
-    *) echo "gpu/bench: unknown part '$part' (predict, heads, split, update, reliability, ceiling)" >&2; exit 2 ;;
+    *) echo "gpu/bench: unknown part '$part' (predict, heads, kernel, split, update, reliability, ceiling)" >&2; exit 2 ;;
   esac
 done
 nvidia-smi --query-gpu=name,memory.used --format=csv,noheader || true

@@ -27,6 +27,9 @@ namespace {
 // run (the services inherit it), so a kernel that misbehaves on some GPU can be switched off
 // without a rebuild.
 ProcessSwitch g_fused_qk_norm_rope{"COLON3R_FUSED_QK_NORM_ROPE", /*unset=*/true};
+// Its vectorised kernel where it applies (qk_norm_rope.hpp); off: the warp-per-row kernel, for
+// the A/B (tools/gpu/bench.sh kernel) and the GPU test of both.
+ProcessSwitch g_qk_norm_rope_vectorised{"COLON3R_QK_NORM_ROPE_VECTORISED", /*unset=*/true};
 
 // Whether the fused kernel can stand in for q/k norm + RoPE on this qkv output [B,N,3*dim].
 bool FusedQkNormRopeApplies(const at::Tensor& projected, const LayerNorm& q_norm,
@@ -102,6 +105,7 @@ std::pair<at::Tensor, at::Tensor> FusedQkNormRope(const at::Tensor& projected, i
   args.sin = sin.data_ptr();
   args.q_out = q.data_ptr();
   args.k_out = k.data_ptr();
+  args.vectorised = g_qk_norm_rope_vectorised.Enabled();
   const int code = cuda::LaunchQkNormRope(args, CurrentCudaStream());
   COLON3R_CHECK(code == 0) << "fused q/k norm + RoPE launch: " << cuda::CudaErrorName(code);
   return {q, k};
@@ -325,6 +329,10 @@ at::Tensor Rope2D::Apply(const at::Tensor& t) const {
 void SetFusedQkNormRope(bool enabled) { g_fused_qk_norm_rope.Set(enabled); }
 
 bool FusedQkNormRopeEnabled() { return g_fused_qk_norm_rope.Enabled(); }
+
+void SetQkNormRopeVectorised(bool enabled) { g_qk_norm_rope_vectorised.Set(enabled); }
+
+bool QkNormRopeVectorisedEnabled() { return g_qk_norm_rope_vectorised.Enabled(); }
 
 Attention::Attention(int64_t dim, int64_t num_heads, bool qk_norm, const at::TensorOptions& options,
                      LinearInit init)

@@ -7,6 +7,8 @@
 #include <cuda_fp16.h>
 #include <cuda_runtime.h>
 
+#include <cstdint>
+
 namespace colon3r::model::cuda {
 namespace {
 
@@ -90,8 +92,152 @@ __global__ void QkNormRopeKernel(QkNormRopeArgs a) {
   }
 }
 
+// The vectorised kernel: each thread holds V consecutive elements of a head vector (16 bytes: 4
+// float32 or 8 half / bf16) in registers, the G = head_dim / V threads of a row form one segment
+// of a warp (G a power of two <= 32): the statistics are segment reductions by shuffles, the
+// rotate-half partner of an element is the same register of the lane quarter / V away, and q, k,
+// the affine terms and the angle tables move as 16-byte loads and stores. Index math in 32 bits.
+// The old kernel above (one warp per row, one element per lane and step, its row in shared
+// memory) stays for the head dims and alignments this one does not take.
+template <typename T>
+struct Vector {
+  static constexpr int kSize = 16 / static_cast<int>(sizeof(T));
+};
+
+template <typename T>
+__device__ __forceinline__ void LoadVector(const T* p, float* out) {
+  const uint4 raw = *reinterpret_cast<const uint4*>(p);
+  const T* e = reinterpret_cast<const T*>(&raw);
+#pragma unroll
+  for (int i = 0; i < Vector<T>::kSize; ++i) out[i] = Load(e, i);
+}
+
+template <typename T>
+__device__ __forceinline__ void StoreVector(T* p, const float* in) {
+  uint4 raw;
+  T* e = reinterpret_cast<T*>(&raw);
+#pragma unroll
+  for (int i = 0; i < Vector<T>::kSize; ++i) Store(e, i, in[i]);
+  *reinterpret_cast<uint4*>(p) = raw;
+}
+
+__device__ __forceinline__ float SegmentSum(float v, unsigned mask, int width) {
+  for (int offset = width / 2; offset > 0; offset >>= 1) {
+    v += __shfl_xor_sync(mask, v, offset, width);
+  }
+  return v;
+}
+
+template <typename T>
+__global__ void QkNormRopeVectorKernel(QkNormRopeArgs a, unsigned total_rows, int width,
+                                       int log2_width) {
+  constexpr int V = Vector<T>::kSize;
+  const unsigned thread = blockIdx.x * blockDim.x + threadIdx.x;
+  const unsigned row_in_all = thread >> log2_width;
+  if (row_in_all >= total_rows) return;  // whole segments leave together (width divides 32)
+  const int lane = static_cast<int>(thread & static_cast<unsigned>(width - 1));
+  const int warp_lane = static_cast<int>(threadIdx.x & 31U);
+  const unsigned mask = width == 32 ? 0xffffffffU
+                                    : ((1U << width) - 1U) << (warp_lane & ~(width - 1));
+  const auto heads = static_cast<unsigned>(a.heads);
+  const auto tokens = static_cast<unsigned>(a.tokens);
+  const auto batch = static_cast<unsigned>(a.batch);
+  unsigned row = row_in_all;
+  const unsigned h = row % heads;
+  row /= heads;
+  const unsigned n = row % tokens;
+  row /= tokens;
+  const unsigned b = row % batch;
+  const unsigned slot = row / batch;
+  const int d = static_cast<int>(a.head_dim);
+  const int first = lane * V;  // this thread's first element of the head vector
+
+  const int64_t* pos = a.positions + static_cast<int64_t>(b) * a.positions_batch_stride + n * 2;
+  const T* src = static_cast<const T*>(a.qkv) + static_cast<int64_t>(b) * a.stride_batch +
+                 static_cast<int64_t>(n) * a.stride_token + slot * a.stride_slot +
+                 h * a.stride_head + first;
+  float x[V];
+  LoadVector(src, x);
+  const int half = d / 2;
+  const int quarter = d / 4;
+  const int axis = first < half ? 0 : 1;  // half % V == 0: one axis per thread
+  const int j = first - axis * half;
+  const int64_t t = pos[axis] * half + j;
+  float c[V], s[V];
+  LoadVector(static_cast<const T*>(a.cos) + t, c);
+  LoadVector(static_cast<const T*>(a.sin) + t, s);
+
+  float sum = 0.0F;
+#pragma unroll
+  for (int i = 0; i < V; ++i) sum += x[i];
+  const float mean = SegmentSum(sum, mask, width) / static_cast<float>(d);
+  float squares = 0.0F;
+#pragma unroll
+  for (int i = 0; i < V; ++i) {
+    const float centred = x[i] - mean;
+    squares += centred * centred;
+  }
+  const float rstd = rsqrtf(SegmentSum(squares, mask, width) / static_cast<float>(d) + a.eps);
+  const T* weight = static_cast<const T*>(slot == 0 ? a.q_weight : a.k_weight);
+  const T* bias = static_cast<const T*>(slot == 0 ? a.q_bias : a.k_bias);
+  float w[V], bi[V];
+  if (weight != nullptr) LoadVector(weight + first, w);
+  if (bias != nullptr) LoadVector(bias + first, bi);
+#pragma unroll
+  for (int i = 0; i < V; ++i) {
+    float v = (x[i] - mean) * rstd;
+    if (weight != nullptr) v *= w[i];
+    if (bias != nullptr) v += bi[i];
+    x[i] = v;
+  }
+  // Rotate-half within each half: element j pairs with j + quarter (negated) or j - quarter.
+  const bool low = j < quarter;
+  const int partner_lane = lane + (low ? 1 : -1) * (quarter / V);
+  float out[V];
+#pragma unroll
+  for (int i = 0; i < V; ++i) {
+    const float p = __shfl_sync(mask, x[i], partner_lane, width);
+    out[i] = x[i] * c[i] + (low ? -p : p) * s[i];
+  }
+  T* dst = static_cast<T*>(slot == 0 ? a.q_out : a.k_out) +
+           (static_cast<int64_t>(b * heads + h) * tokens + n) * d + first;
+  StoreVector(dst, out);
+}
+
+bool Aligned(const void* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; }
+
+// Launches the vectorised kernel when it takes these arguments (see above); false otherwise.
+template <typename T>
+bool LaunchVector(const QkNormRopeArgs& a, cudaStream_t stream, int* code) {
+  constexpr int V = Vector<T>::kSize;
+  const int64_t d = a.head_dim;
+  const int64_t width = d / V;
+  const int64_t rows = 2 * a.batch * a.tokens * a.heads;
+  if (!a.vectorised || d % (4 * V) != 0 || width > 32 || (width & (width - 1)) != 0 ||
+      rows * width > 0xffffffffLL || a.batch * a.heads > 0xffffffffLL) {
+    return false;
+  }
+  for (const int64_t stride : {a.stride_batch, a.stride_token, a.stride_slot, a.stride_head}) {
+    if (stride % V != 0) return false;
+  }
+  for (const void* p : {a.qkv, a.q_weight, a.q_bias, a.k_weight, a.k_bias, a.cos, a.sin,
+                        static_cast<const void*>(a.q_out), static_cast<const void*>(a.k_out)}) {
+    if (p != nullptr && !Aligned(p)) return false;
+  }
+  int log2_width = 0;
+  while ((1 << log2_width) < width) ++log2_width;
+  constexpr int kThreads = 256;
+  const int64_t blocks = (rows * width + kThreads - 1) / kThreads;
+  QkNormRopeVectorKernel<T><<<static_cast<unsigned>(blocks), kThreads, 0, stream>>>(
+      a, static_cast<unsigned>(rows), static_cast<int>(width), log2_width);
+  *code = static_cast<int>(cudaGetLastError());
+  return true;
+}
+
 template <typename T>
 int Launch(const QkNormRopeArgs& a, cudaStream_t stream) {
+  int code = 0;
+  if (LaunchVector<T>(a, stream, &code)) return code;
   const int64_t rows = 2 * a.batch * a.tokens * a.heads;
   const int64_t blocks = (rows + kWarpsPerBlock - 1) / kWarpsPerBlock;
   const size_t shared = sizeof(float) * kWarpsPerBlock * static_cast<size_t>(a.head_dim);

@@ -42,6 +42,12 @@ struct QkNormRopeArgs {
   // Outputs [batch, heads, tokens, head_dim], contiguous, of the element type.
   void* q_out = nullptr;
   void* k_out = nullptr;
+  // The vectorised kernel (16-byte loads, a head vector in registers over head_dim / V threads)
+  // where it applies: head_dim a multiple of 4 V with head_dim / V a power of two <= 32 (V = 4
+  // float32, 8 half / bf16: VGGT-1B's 64), 16-byte aligned pointers and strides; otherwise, or
+  // when false, the warp-per-row kernel. The same numerics (float32 until one rounding at the
+  // store); the sums of the statistics in another order.
+  bool vectorised = true;
 };
 
 // The largest head_dim the kernel takes (one warp's float32 row in shared memory).

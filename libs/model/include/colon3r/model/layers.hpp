@@ -193,6 +193,11 @@ class Rope2D {
 // benchmarks and the GPU tests (thread-safe).
 void SetFusedQkNormRope(bool enabled);
 bool FusedQkNormRopeEnabled();
+// Which kernel of it: the vectorised one where it applies (16-byte loads, a head vector in
+// registers; head_dim 64 among others), on unless COLON3R_QK_NORM_ROPE_VECTORISED=off (or 0),
+// else the warp-per-row one. Process-wide, for the A/B and the GPU tests of both.
+void SetQkNormRopeVectorised(bool enabled);
+bool QkNormRopeVectorisedEnabled();
 
 // Multi-head self-attention (§3.4): qkv Linear (outputs [q|k|v], head-major), optional QK
 // LayerNorm (eps 1e-5) on each head vector, optional RoPE after it, softmax(q k^T/sqrt(d)) v
