@@ -3,6 +3,7 @@
 #include <ATen/CPUGeneratorImpl.h>
 #include <ATen/Context.h>
 #include <ATen/autocast_mode.h>
+#include <c10/core/GradMode.h>
 
 #ifdef COLON3R_WITH_CUDA
 #include <ATen/cuda/CUDAEvent.h>
@@ -427,7 +428,10 @@ Status ForkedWork::Wait() noexcept {
 
 #ifdef COLON3R_WITH_CUDA
 namespace {
-// The side streams RunConcurrently has used, per device: those a later join must reach.
+// The side streams RunConcurrently has used with autograd on, per device: those whose backward
+// work a later join must reach (none while only inference forks, so that the join costs
+// nothing then; the streams are the device's, so a join after a training fork also orders any
+// inference work queued on them since).
 std::mutex g_used_side_streams_mutex;
 std::map<int, size_t> g_used_side_streams;
 
@@ -452,7 +456,7 @@ void RunConcurrently(const at::Device& device, const std::vector<std::function<v
     const c10::cuda::CUDAGuard device_guard(device);
     const c10::DeviceIndex index = c10::cuda::current_device();
     const c10::cuda::CUDAStream current = c10::cuda::getCurrentCUDAStream(index);
-    {
+    if (at::GradMode::is_enabled()) {
       const std::lock_guard<std::mutex> lock(g_used_side_streams_mutex);
       size_t& used = g_used_side_streams[index];
       used = std::max(used, branches.size() - 1);
