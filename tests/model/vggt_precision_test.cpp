@@ -565,7 +565,7 @@ TEST(ConcurrentHeadsSwitchDeathTest, TrainingHeadsStartAsTheEnvironmentSays) {
     setenv("COLON3R_CONCURRENT_TRAINING_HEADS", value, 1);
     std::exit(ConcurrentTrainingHeadsEnabled() ? 1 : 2);
   };
-  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(2), "");  // off until measured
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");  // on since measured
   EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
   EXPECT_EXIT(starts("0"), ::testing::ExitedWithCode(2), "");
   EXPECT_DEATH(starts("yes"),

@@ -17,7 +17,8 @@
 #            bf16-heads (the DPT heads under autocast too), *-cudnnb cuDNN's benchmark mode
 #            (COLON3R_CUDNN_BENCHMARK=on), *-overlap the teacher beside the student's source terms
 #            (COLON3R_OVERLAP_TEACHER=on), *-trheads the student's heads on three streams in the
-#            forward and the backward (COLON3R_CONCURRENT_TRAINING_HEADS=on); COLON3R_BENCH_TRACE=1
+#            forward and the backward (COLON3R_CONCURRENT_TRAINING_HEADS=on; off in the other
+#            variants, for the A/B), *-trace a trace of that variant alone; COLON3R_BENCH_TRACE=1
 #            adds a Kineto trace of one more update per variant, summarised by
 #            tools/gpu/trace_summary.py);
 #   heads    the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the heads'
@@ -160,7 +161,9 @@ CFG
         # A variant that fails (out of memory, a capture error) leaves the others their turn.
         # COLON3R_BENCH_TRACE=1: a Kineto trace of one more update, summarised (GPU busy share of
         # its span, kernel time per family: where a graph-replayed update's time goes).
-        trace=(); [ "${COLON3R_BENCH_TRACE:-0}" = 1 ] && trace=(--trace "$D/trace-$variant.json")
+        # A *-trace* variant traces alone.
+        trace=(); { [ "${COLON3R_BENCH_TRACE:-0}" = 1 ] || [[ "$variant" == *-trace* ]]; } &&
+          trace=(--trace "$D/trace-$variant.json")
         COLON3R_CUDA_GRAPH_SOURCE_LOSSES=$source_graphs COLON3R_CUDA_GRAPH_RELIABILITY=$rel_graphs \
           COLON3R_CUDNN_BENCHMARK=$cudnn_benchmark COLON3R_OVERLAP_TEACHER=$overlap \
           COLON3R_CONCURRENT_TRAINING_HEADS=$trheads \

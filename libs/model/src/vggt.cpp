@@ -250,8 +250,9 @@ namespace {
 // eager and graph-replayed; memory bounded) passed in the same call.
 ProcessSwitch g_concurrent_heads{"COLON3R_CONCURRENT_HEADS", /*unset=*/true};
 
-// Off until its GPU test and the A/B of bench-update have run (tools/gpu/bench.sh's *-trheads).
-ProcessSwitch g_concurrent_training_heads{"COLON3R_CONCURRENT_TRAINING_HEADS", /*unset=*/false};
+// On by default since measured (PERF.md, 2026-12-25, H100, small at 224 px, bf16, graphs, the
+// teacher overlapped: 52.5 -> 44.3 ms per update); its GPU test passed in the same call.
+ProcessSwitch g_concurrent_training_heads{"COLON3R_CONCURRENT_TRAINING_HEADS", /*unset=*/true};
 }  // namespace
 
 void SetConcurrentHeads(bool enabled) { g_concurrent_heads.Set(enabled); }

@@ -136,8 +136,8 @@ bool ConcurrentHeadsEnabled();
 // runs each head's backward on its forward's stream, so the heads' backward overlaps as well;
 // every backward of such a forward goes through model::Gradients, which joins the side streams.
 // Equal to the serial order up to the float rounding of the backward's atomics (GPU test
-// CudaTrainingGraph.ConcurrentTrainingHeadsEqualTheSerialOrder). Off unless
-// COLON3R_CONCURRENT_TRAINING_HEADS=on (or 1) until measured.
+// CudaTrainingGraph.ConcurrentTrainingHeadsEqualTheSerialOrder). On by default since measured
+// (-8.2 ms of 52.5 per `small` update on an H100); off with COLON3R_CONCURRENT_TRAINING_HEADS=off.
 void SetConcurrentTrainingHeads(bool enabled);
 bool ConcurrentTrainingHeadsEnabled();
 
