@@ -296,6 +296,14 @@ void SetLater(DeferredReads& reads, double* dest, const at::Tensor& t) {
 
 Result<std::unique_ptr<StudentTrainer>> StudentTrainer::Create(const AdaptationRun& run) {
   std::unique_ptr<StudentTrainer> t(new StudentTrainer(run));
+  if (run.forward.autocast_dpt_heads) {
+    // Measured, not assumed (GPU test CudaTrainingGraph.Bf16HeadsGradientsStayNear...): the
+    // whole gradient passes its bound, four tensors of the coarse fusion blocks do not.
+    GetLogger("student")->warn(
+        "run.precision bf16-heads: the DPT heads' coarse fusion blocks (scratch.refinenet3 / "
+        "refinenet4) get gradients 13-31 % off float32 where VGGT's own bf16 (run.precision "
+        "bf16) is 3-5 % off: a speed option, not VGGT's numerics (README, configuration)");
+  }
   ASSIGN_OR_RETURN(t->student_, model::LoadVggt(run.init, at::kFloat, run.model_config));
   RETURN_IF_ERROR(model::ApplyLora(*t->student_, run.lora, run.config.seed()));
   RETURN_IF_ERROR(model::FreezeForAdaptation(*t->student_));

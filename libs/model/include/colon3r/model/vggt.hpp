@@ -56,7 +56,7 @@ struct VggtForwardOptions {
   // With autocast_dtype: the two DPT heads under autocast too (their convolutions, upsampling
   // and element-wise work in that dtype; outputs float32), the camera head still float32. Not
   // the official numerics (heads float32): run.precision "bf16-heads", within the bound of
-  // CudaTrainingGraph.Bf16HeadsGradientsStayNearTheOfficialAutocastOnes.
+  // CudaTrainingGraph.Bf16HeadsGradientsStayNearTheOfficialAutocastOutsideTheCoarseFusion.
   bool autocast_dpt_heads = false;
   // Activation checkpointing of the aggregator's frame and global blocks (Aggregator::Forward):
   // acts only with autograd on; values and gradients unchanged.
