@@ -11,9 +11,10 @@ colon3r_add_library(model
 # Written into checkpoint manifests (one file, so that a version bump recompiles only it).
 set_source_files_properties(src/checkpoint_manifest.cpp PROPERTIES
   COMPILE_DEFINITIONS COLON3R_VERSION_STRING="${PROJECT_VERSION}")
-# The fused q/k LayerNorm + RoPE kernel of the attention blocks (inference on CUDA).
+# The fused q/k LayerNorm + RoPE kernel of the attention blocks and the DPT heads' NHWC
+# bilinear resize (inference on CUDA).
 # Its own object library, so that nvcc sees none of LibTorch's interface flags.
 if(COLON3R_WITH_CUDA)
-  add_library(colon3r_model_cuda OBJECT src/qk_norm_rope.cu)
+  add_library(colon3r_model_cuda OBJECT src/qk_norm_rope.cu src/upsample_nhwc.cu)
   target_sources(colon3r_model PRIVATE $<TARGET_OBJECTS:colon3r_model_cuda>)
 endif()

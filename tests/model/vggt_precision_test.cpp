@@ -12,12 +12,14 @@
 #include <c10/core/GradMode.h>
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cstdlib>
 #include <memory>
 #include <string>
 #include <tuple>
 #include <vector>
 
+#include "colon3r/model/dpt_head.hpp"
 #include "colon3r/model/layers.hpp"
 #include "colon3r/model/vggt.hpp"
 #include "colon3r/model/vggt_config.hpp"
@@ -557,6 +559,63 @@ TEST(ConcurrentHeadsSwitchDeathTest, StartsAsTheEnvironmentSays) {
   EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
   EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
   EXPECT_DEATH(starts("maybe"), "COLON3R_CONCURRENT_HEADS=\"maybe\": expected on, off, 1 or 0");
+}
+
+// COLON3R_FAST_UPSAMPLE's NHWC kernel against LibTorch's bilinear resize (align_corners, the
+// heads' mode) on channels-last maps of the heads' shapes and edge cases (an input of one pixel,
+// an unchanged size): float32 within 1e-6 of the largest value, half / bf16 within one rounding of
+// it (the same formula; the float products may round in another order). A channel count the
+// kernel does not take (20 in half / bf16) and a contiguous NCHW map fall back to LibTorch's
+// kernel: equal exactly.
+TEST(CudaUpsample, NhwcKernelEqualsLibTorch) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  struct Restore {
+    bool fast = FastUpsampleEnabled();
+    ~Restore() { SetFastUpsample(fast); }
+  } restore;
+  c10::NoGradGuard no_grad;
+  at::Generator generator = at::detail::createCPUGenerator(41);
+  const std::vector<std::array<int64_t, 6>> shapes = {  // N, C, h, w -> H, W
+      {2, 48, 16, 16, 32, 32},   {1, 256, 37, 37, 74, 74}, {3, 128, 30, 21, 224, 168},
+      {2, 24, 7, 9, 7, 9},       {1, 8, 1, 1, 5, 5},       {2, 20, 5, 6, 10, 12}};
+  for (const auto& [n, c, h, w, height, width] : shapes) {
+    for (const at::ScalarType type : {at::kFloat, at::kHalf, at::kBFloat16}) {
+      SCOPED_TRACE(std::to_string(c) + " x " + std::to_string(h) + " x " + std::to_string(w) +
+                   " -> " + std::to_string(height) + " x " + std::to_string(width) + ", " +
+                   c10::toString(type));
+      const at::Tensor x = at::randn({n, c, h, w}, generator, at::kFloat)
+                               .to(at::kCUDA, type)
+                               .contiguous(at::MemoryFormat::ChannelsLast);
+      SetFastUpsample(false);
+      const at::Tensor reference = ResizeBilinear(x, height, width).to(at::kFloat);
+      SetFastUpsample(true);
+      const at::Tensor fast = ResizeBilinear(x, height, width);
+      ASSERT_EQ(fast.sizes(), reference.sizes());
+      EXPECT_TRUE(fast.is_contiguous(at::MemoryFormat::ChannelsLast));
+      EXPECT_EQ(fast.scalar_type(), type);
+      const double scale = reference.abs().max().item<double>();
+      const double bound = type == at::kFloat ? 1e-6 : type == at::kHalf ? 0x1p-10 : 0x1p-7;
+      const double error = (fast.to(at::kFloat) - reference).abs().max().item<double>();
+      EXPECT_LE(error, bound * scale);
+      if (c == 20 && type != at::kFloat) {
+        EXPECT_EQ(error, 0.0);  // LibTorch's own
+      }
+      const at::Tensor nchw = ResizeBilinear(x.contiguous(), height, width).to(at::kFloat);
+      EXPECT_TRUE(at::equal(nchw, at::upsample_bilinear2d(x.contiguous(), {height, width}, true)
+                                      .to(at::kFloat)));
+    }
+  }
+}
+
+TEST(FastUpsampleSwitchDeathTest, StartsAsTheEnvironmentSays) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  auto starts = [](const char* value) {
+    setenv("COLON3R_FAST_UPSAMPLE", value, 1);
+    std::exit(FastUpsampleEnabled() ? 1 : 2);
+  };
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(2), "");  // off until measured
+  EXPECT_EXIT(starts("1"), ::testing::ExitedWithCode(1), "");
+  EXPECT_DEATH(starts("fast"), "COLON3R_FAST_UPSAMPLE=\"fast\": expected on, off, 1 or 0");
 }
 
 TEST(ConcurrentHeadsSwitchDeathTest, TrainingHeadsStartAsTheEnvironmentSays) {

@@ -25,9 +25,10 @@
 #            two switches (off by default until measured) off, then the three heads on three
 #            CUDA streams (COLON3R_CONCURRENT_HEADS), channels-last token maps in the DPT heads
 #            (COLON3R_CHANNELS_LAST_HEADS), both: the A/B;
-#   kernel   the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the fused
-#            q/k norm + RoPE's vectorised kernel, then its warp-per-row kernel
-#            (COLON3R_QK_NORM_ROPE_VECTORISED=off): the A/B;
+#   kernel   the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the
+#            heads' NHWC resize kernel (COLON3R_FAST_UPSAMPLE=on), then LibTorch's: the A/B of
+#            the newest kernel (on 2026-12-25 at 4fdd23e this part was the A/B of the vectorised
+#            q/k kernel, COLON3R_QK_NORM_ROPE_VECTORISED);
 #   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
 #            RoPE kernel on and off (its gain, and its error against float32), then the
 #            aggregator alone (no head): the heads are the difference;
@@ -72,12 +73,13 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads kernel split update reliability
       done | tee "$R/bench-heads.md"
       ;;
     kernel)
-      for vectorised in on off; do
-        echo "kernel: COLON3R_QK_NORM_ROPE_VECTORISED=$vectorised"
-        COLON3R_QK_NORM_ROPE_VECTORISED=$vectorised "$BIN" bench-predict --config vggt_1b \
+      # A switch set to off beforehand (its GPU test failed, tools/gpu/session.sh) stays off.
+      for fast in ${COLON3R_FAST_UPSAMPLE:-on} off; do
+        echo "kernel: COLON3R_FAST_UPSAMPLE=$fast"
+        COLON3R_FAST_UPSAMPLE=$fast "$BIN" bench-predict --config vggt_1b \
           --frames "${COLON3R_BENCH_FRAMES:-1,8,32}" --device cuda --precision bf16-heads \
           --attention auto --graph --iters "$ITERS" --warmup 3 \
-          --json "$R/bench-kernel-$vectorised.json"
+          --json "$R/bench-kernel-$fast.json"
       done | tee "$R/bench-kernel.md"
       ;;
     split)

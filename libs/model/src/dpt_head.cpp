@@ -8,13 +8,47 @@
 
 #include "colon3r/core/check.hpp"
 #include "colon3r/core/switches.hpp"
+#include "colon3r/tensor/torch_compat.hpp"
+
+#ifdef COLON3R_WITH_CUDA
+#include "upsample_nhwc.hpp"
+#endif
 
 namespace colon3r::model {
 namespace {
 
-at::Tensor ResizeBilinear(const at::Tensor& x, int64_t height, int64_t width) {
-  return at::upsample_bilinear2d(x, {height, width}, /*align_corners=*/true);
+ProcessSwitch g_fast_upsample{"COLON3R_FAST_UPSAMPLE", /*unset=*/false};
+
+#ifdef COLON3R_WITH_CUDA
+// The NHWC kernel's resize of x, or an undefined tensor where it does not apply.
+at::Tensor ResizeNhwc(const at::Tensor& x, int64_t height, int64_t width) {
+  const at::ScalarType type = x.scalar_type();
+  if (!g_fast_upsample.Enabled() || !x.is_cuda() || x.dim() != 4 || at::GradMode::is_enabled() ||
+      AutocastActive(at::kCUDA) || !x.is_contiguous(at::MemoryFormat::ChannelsLast) ||
+      (type != at::kFloat && type != at::kHalf && type != at::kBFloat16)) {
+    return {};
+  }
+  at::Tensor out = at::empty({x.size(0), x.size(1), height, width},
+                             x.options().memory_format(at::MemoryFormat::ChannelsLast));
+  cuda::BilinearNhwcArgs args;
+  args.type = type == at::kFloat  ? cuda::ElementType::kFloat32
+              : type == at::kHalf ? cuda::ElementType::kFloat16
+                                  : cuda::ElementType::kBfloat16;
+  args.input = x.data_ptr();
+  args.output = out.data_ptr();
+  args.batch = x.size(0);
+  args.channels = x.size(1);
+  args.in_h = x.size(2);
+  args.in_w = x.size(3);
+  args.out_h = height;
+  args.out_w = width;
+  args.align_corners = true;
+  int code = 0;
+  if (!cuda::LaunchBilinearNhwc(args, CurrentCudaStream(), &code)) return {};
+  COLON3R_CHECK(code == 0) << "NHWC bilinear resize launch: " << cuda::CudaErrorName(code);
+  return out;
 }
+#endif
 
 // vggt/heads/utils.py make_sincos_pos_embed: [M] positions -> [M, dim] float32
 // ([sin | cos], dim/2 frequencies 100^(-k/(dim/2)) in float64).
@@ -32,6 +66,17 @@ ProcessSwitch g_channels_last_heads{"COLON3R_CHANNELS_LAST_HEADS", /*unset=*/fal
 }  // namespace
 
 void SetChannelsLastHeads(bool enabled) { g_channels_last_heads.Set(enabled); }
+
+void SetFastUpsample(bool enabled) { g_fast_upsample.Set(enabled); }
+
+bool FastUpsampleEnabled() { return g_fast_upsample.Enabled(); }
+
+at::Tensor ResizeBilinear(const at::Tensor& x, int64_t height, int64_t width) {
+#ifdef COLON3R_WITH_CUDA
+  if (at::Tensor fast = ResizeNhwc(x, height, width); fast.defined()) return fast;
+#endif
+  return at::upsample_bilinear2d(x, {height, width}, /*align_corners=*/true);
+}
 
 bool ChannelsLastHeadsEnabled() { return g_channels_last_heads.Enabled(); }
 

@@ -38,6 +38,20 @@ class FeatureFusionBlock;  // dpt_head.cpp
 void SetChannelsLastHeads(bool enabled);
 bool ChannelsLastHeadsEnabled();
 
+// Without autograd and autocast on CUDA, the heads' bilinear resizes (the fusion blocks' 2x
+// upsamples, the final resize to the image size) of channels-last maps run as the project's
+// vectorised NHWC kernel (src/upsample_nhwc.cu: 16 bytes of channels per thread) instead of
+// LibTorch's, which ran at ~1/10 of HBM speed in the 8-frame VGGT-1B profile (9.7 ms in 10 calls);
+// LibTorch's formula, so the same values up to the float rounding of its order (GPU test
+// CudaUpsample.NhwcKernelEqualsLibTorch). Other layouts, dtypes or channel counts take LibTorch's
+// kernel. Off until measured; on with COLON3R_FAST_UPSAMPLE=on (or 1); process-wide.
+void SetFastUpsample(bool enabled);
+bool FastUpsampleEnabled();
+
+// The heads' resize: at::upsample_bilinear2d (align_corners true), or the kernel above where it
+// applies. [N,C,h,w] -> [N,C,height,width], in x's memory format.
+at::Tensor ResizeBilinear(const at::Tensor& x, int64_t height, int64_t width);
+
 class DptHead : public torch::nn::Module {
  public:
   static constexpr int64_t kFramesChunkSize = 8;  // frames per pass (no numeric effect)
