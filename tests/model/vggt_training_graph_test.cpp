@@ -229,10 +229,14 @@ TEST_F(CudaTrainingGraph, ConcurrentTrainingHeadsEqualTheSerialOrder) {
       auto concurrent = model_->Forward(images, precisions[p].second);
       ASSERT_TRUE(concurrent.ok()) << concurrent.status().message();
       ASSERT_TRUE(at::isfinite(concurrent->depth).all().item<bool>());
-      expect_near(*concurrent, gradients(*concurrent), *serial, serial_grads, 1e-5, 1e-4);
+      // bf16: a backward atomic summed in another order can flip one bf16 rounding (2^-8) of an
+      // intermediate (an H100 run: 6.4e-4 in LoRA's gradient, where three runs before stayed
+      // within 1e-4); a missing join or a reused block is still orders of magnitude more.
+      const double grad_bound = p == 0 ? 1e-4 : 5e-3;
+      expect_near(*concurrent, gradients(*concurrent), *serial, serial_grads, 1e-5, grad_bound);
       auto replayed = graphs[p]->Forward(images);
       ASSERT_TRUE(replayed.ok()) << replayed.status().message();
-      expect_near(*replayed, gradients(*replayed), *serial, serial_grads, 1e-5, 1e-4);
+      expect_near(*replayed, gradients(*replayed), *serial, serial_grads, 1e-5, grad_bound);
       if (p + 1 == precisions.size()) {  // a step in place, which the next round must read
         c10::NoGradGuard no_grad;
         for (size_t i = 0; i < trainable.size(); ++i) {
