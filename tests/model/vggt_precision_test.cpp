@@ -86,6 +86,24 @@ TEST(InferencePrecision, ReducedPrecisionsNeedCudaAndLeaveACpuModelUnchanged) {
   EXPECT_EQ((*model)->dtype(), at::kFloat);
 }
 
+// A process switch's start value comes from its variable, read on first use: each case runs in
+// a re-executed child, where nothing has read it yet. Unset: `unset`; on / 1: on; off / 0: off;
+// any other value dies naming the variable and what it expects.
+void ExpectSwitchStartsAsTheEnvironmentSays(const char* variable, bool (*enabled)(), bool unset) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  auto starts = [&](const char* value) {
+    setenv(variable, value, 1);
+    std::exit(enabled() ? 1 : 2);
+  };
+  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(unset ? 1 : 2), "");
+  EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("1"), ::testing::ExitedWithCode(1), "");
+  EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
+  EXPECT_EXIT(starts("0"), ::testing::ExitedWithCode(2), "");
+  EXPECT_DEATH(starts("maybe"),
+               std::string(variable) + "=\"maybe\": expected on, off, 1 or 0");
+}
+
 // COLON3R_CUDNN_BENCHMARK sets cuDNN's benchmark flag (off when unset, LibTorch's default); each
 // case in a re-executed child, where the switch has not been read yet.
 TEST(CudnnBenchmarkSwitchDeathTest, SetsTheFlagAsTheEnvironmentSays) {
@@ -246,31 +264,16 @@ class FusedQkNormRopeTest
   const bool vectorised_at_start_ = QkNormRopeVectorisedEnabled();
 };
 
-// The switch's start value comes from COLON3R_FUSED_QK_NORM_ROPE, read on first use: each case
-// runs in a re-executed child, where nothing has read it yet.
 TEST(FusedQkNormRopeSwitchDeathTest, StartsAsTheEnvironmentSays) {
-  GTEST_FLAG_SET(death_test_style, "threadsafe");
-  auto starts = [](const char* value) {
-    setenv("COLON3R_FUSED_QK_NORM_ROPE", value, 1);
-    std::exit(FusedQkNormRopeEnabled() ? 1 : 2);
-  };
-  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");
-  EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
-  EXPECT_EXIT(starts("1"), ::testing::ExitedWithCode(1), "");
-  EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
-  EXPECT_EXIT(starts("0"), ::testing::ExitedWithCode(2), "");
-  EXPECT_DEATH(starts("no"), "COLON3R_FUSED_QK_NORM_ROPE=\"no\": expected on, off, 1 or 0");
+  // on since measured
+  ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_FUSED_QK_NORM_ROPE",
+                                         &FusedQkNormRopeEnabled, /*unset=*/true);
 }
 
 TEST(FusedQkNormRopeSwitchDeathTest, VectorisedStartsAsTheEnvironmentSays) {
-  GTEST_FLAG_SET(death_test_style, "threadsafe");
-  auto starts = [](const char* value) {
-    setenv("COLON3R_QK_NORM_ROPE_VECTORISED", value, 1);
-    std::exit(QkNormRopeVectorisedEnabled() ? 1 : 2);
-  };
-  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");
-  EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
-  EXPECT_DEATH(starts("v2"), "COLON3R_QK_NORM_ROPE_VECTORISED=\"v2\": expected on, off, 1 or 0");
+  // on since measured
+  ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_QK_NORM_ROPE_VECTORISED",
+                                         &QkNormRopeVectorisedEnabled, /*unset=*/true);
 }
 
 TEST_P(FusedQkNormRopeTest, EqualsTheOperatorPath) {
@@ -538,27 +541,15 @@ TEST(CudaHeads, ChannelsLastHeadsStayWithinTheBf16Bound) {
 }
 
 TEST(ChannelsLastHeadsSwitchDeathTest, StartsAsTheEnvironmentSays) {
-  GTEST_FLAG_SET(death_test_style, "threadsafe");
-  auto starts = [](const char* value) {
-    setenv("COLON3R_CHANNELS_LAST_HEADS", value, 1);
-    std::exit(ChannelsLastHeadsEnabled() ? 1 : 2);
-  };
-  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(2), "");  // off until measured
-  EXPECT_EXIT(starts("1"), ::testing::ExitedWithCode(1), "");
-  EXPECT_EXIT(starts("0"), ::testing::ExitedWithCode(2), "");
-  EXPECT_DEATH(starts("nhwc"), "COLON3R_CHANNELS_LAST_HEADS=\"nhwc\": expected on, off, 1 or 0");
+  // off until measured
+  ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_CHANNELS_LAST_HEADS",
+                                         &ChannelsLastHeadsEnabled, /*unset=*/false);
 }
 
 TEST(ConcurrentHeadsSwitchDeathTest, StartsAsTheEnvironmentSays) {
-  GTEST_FLAG_SET(death_test_style, "threadsafe");
-  auto starts = [](const char* value) {
-    setenv("COLON3R_CONCURRENT_HEADS", value, 1);
-    std::exit(ConcurrentHeadsEnabled() ? 1 : 2);
-  };
-  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");  // on since measured
-  EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
-  EXPECT_EXIT(starts("off"), ::testing::ExitedWithCode(2), "");
-  EXPECT_DEATH(starts("maybe"), "COLON3R_CONCURRENT_HEADS=\"maybe\": expected on, off, 1 or 0");
+  // on since measured
+  ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_CONCURRENT_HEADS",
+                                         &ConcurrentHeadsEnabled, /*unset=*/true);
 }
 
 // COLON3R_FAST_UPSAMPLE's NHWC kernel against LibTorch's bilinear resize (align_corners, the
@@ -608,27 +599,15 @@ TEST(CudaUpsample, NhwcKernelEqualsLibTorch) {
 }
 
 TEST(FastUpsampleSwitchDeathTest, StartsAsTheEnvironmentSays) {
-  GTEST_FLAG_SET(death_test_style, "threadsafe");
-  auto starts = [](const char* value) {
-    setenv("COLON3R_FAST_UPSAMPLE", value, 1);
-    std::exit(FastUpsampleEnabled() ? 1 : 2);
-  };
-  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(2), "");  // off until measured
-  EXPECT_EXIT(starts("1"), ::testing::ExitedWithCode(1), "");
-  EXPECT_DEATH(starts("fast"), "COLON3R_FAST_UPSAMPLE=\"fast\": expected on, off, 1 or 0");
+  // off until measured
+  ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_FAST_UPSAMPLE",
+                                         &FastUpsampleEnabled, /*unset=*/false);
 }
 
 TEST(ConcurrentHeadsSwitchDeathTest, TrainingHeadsStartAsTheEnvironmentSays) {
-  GTEST_FLAG_SET(death_test_style, "threadsafe");
-  auto starts = [](const char* value) {
-    setenv("COLON3R_CONCURRENT_TRAINING_HEADS", value, 1);
-    std::exit(ConcurrentTrainingHeadsEnabled() ? 1 : 2);
-  };
-  EXPECT_EXIT(starts(""), ::testing::ExitedWithCode(1), "");  // on since measured
-  EXPECT_EXIT(starts("on"), ::testing::ExitedWithCode(1), "");
-  EXPECT_EXIT(starts("0"), ::testing::ExitedWithCode(2), "");
-  EXPECT_DEATH(starts("yes"),
-               "COLON3R_CONCURRENT_TRAINING_HEADS=\"yes\": expected on, off, 1 or 0");
+  // on since measured
+  ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_CONCURRENT_TRAINING_HEADS",
+                                         &ConcurrentTrainingHeadsEnabled, /*unset=*/true);
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, CudaPrecision,

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <string>
 
 #include "colon3r/core/check.hpp"
@@ -11,6 +12,7 @@
 #include "colon3r/tensor/torch_compat.hpp"
 
 #ifdef COLON3R_WITH_CUDA
+#include "cuda_element_type.hpp"
 #include "upsample_nhwc.hpp"
 #endif
 
@@ -22,18 +24,16 @@ ProcessSwitch g_fast_upsample{"COLON3R_FAST_UPSAMPLE", /*unset=*/false};
 #ifdef COLON3R_WITH_CUDA
 // The NHWC kernel's resize of x, or an undefined tensor where it does not apply.
 at::Tensor ResizeNhwc(const at::Tensor& x, int64_t height, int64_t width) {
-  const at::ScalarType type = x.scalar_type();
-  if (!g_fast_upsample.Enabled() || !x.is_cuda() || x.dim() != 4 || at::GradMode::is_enabled() ||
-      AutocastActive(at::kCUDA) || !x.is_contiguous(at::MemoryFormat::ChannelsLast) ||
-      (type != at::kFloat && type != at::kHalf && type != at::kBFloat16)) {
+  const std::optional<cuda::ElementType> type = cuda::ElementTypeOf(x.scalar_type());
+  if (!g_fast_upsample.Enabled() || !type.has_value() || !x.is_cuda() || x.dim() != 4 ||
+      at::GradMode::is_enabled() || AutocastActive(at::kCUDA) ||
+      !x.is_contiguous(at::MemoryFormat::ChannelsLast)) {
     return {};
   }
   at::Tensor out = at::empty({x.size(0), x.size(1), height, width},
                              x.options().memory_format(at::MemoryFormat::ChannelsLast));
   cuda::BilinearNhwcArgs args;
-  args.type = type == at::kFloat  ? cuda::ElementType::kFloat32
-              : type == at::kHalf ? cuda::ElementType::kFloat16
-                                  : cuda::ElementType::kBfloat16;
+  args.type = *type;
   args.input = x.data_ptr();
   args.output = out.data_ptr();
   args.batch = x.size(0);

@@ -16,6 +16,7 @@
 #include "colon3r/core/switches.hpp"
 #include "colon3r/tensor/torch_compat.hpp"
 #ifdef COLON3R_WITH_CUDA
+#include "cuda_element_type.hpp"
 #include "qk_norm_rope.hpp"
 #endif
 
@@ -40,7 +41,7 @@ bool FusedQkNormRopeApplies(const at::Tensor& projected, const LayerNorm& q_norm
     return false;
   }
   const at::ScalarType type = projected.scalar_type();
-  if (type != at::kFloat && type != at::kHalf && type != at::kBFloat16) return false;
+  if (!cuda::ElementTypeOf(type).has_value()) return false;
   for (const at::Tensor* t : {&q_norm.weight(), &q_norm.bias(), &k_norm.weight(), &k_norm.bias()}) {
     if (t->defined() && (t->scalar_type() != type || !t->is_cuda())) return false;
   }
@@ -78,10 +79,7 @@ std::pair<at::Tensor, at::Tensor> FusedQkNormRope(const at::Tensor& projected, i
   at::Tensor q = at::empty({batch, heads, tokens, head_dim}, qkv.options());
   at::Tensor k = at::empty_like(q);
   cuda::QkNormRopeArgs args;
-  const at::ScalarType type = qkv.scalar_type();
-  args.type = type == at::kFloat  ? cuda::ElementType::kFloat32
-              : type == at::kHalf ? cuda::ElementType::kFloat16
-                                  : cuda::ElementType::kBfloat16;
+  args.type = *cuda::ElementTypeOf(qkv.scalar_type());  // FusedQkNormRopeApplies checked it
   args.qkv = qkv.data_ptr();
   args.batch = batch;
   args.tokens = tokens;

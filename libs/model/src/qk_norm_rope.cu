@@ -3,26 +3,22 @@
 // LayerNorm and the rotation.
 #include "qk_norm_rope.hpp"
 
-#include <cuda_bf16.h>
-#include <cuda_fp16.h>
-#include <cuda_runtime.h>
-
 #include <cstdint>
+
+#include "cuda_vector.cuh"
 
 namespace colon3r::model::cuda {
 namespace {
 
 constexpr int kWarpsPerBlock = 8;
 
-__device__ __forceinline__ float Load(const float* p, int64_t i) { return p[i]; }
-__device__ __forceinline__ float Load(const __half* p, int64_t i) { return __half2float(p[i]); }
-__device__ __forceinline__ float Load(const __nv_bfloat16* p, int64_t i) {
-  return __bfloat162float(p[i]);
+template <typename T>
+__device__ __forceinline__ float Load(const T* p, int64_t i) {
+  return ToFloat(p[i]);
 }
-__device__ __forceinline__ void Store(float* p, int64_t i, float v) { p[i] = v; }
-__device__ __forceinline__ void Store(__half* p, int64_t i, float v) { p[i] = __float2half_rn(v); }
-__device__ __forceinline__ void Store(__nv_bfloat16* p, int64_t i, float v) {
-  p[i] = __float2bfloat16_rn(v);
+template <typename T>
+__device__ __forceinline__ void Store(T* p, int64_t i, float v) {
+  FromFloat(v, &p[i]);
 }
 
 __device__ __forceinline__ float WarpSum(float v) {
@@ -99,28 +95,6 @@ __global__ void QkNormRopeKernel(QkNormRopeArgs a) {
 // the affine terms and the angle tables move as 16-byte loads and stores. Index math in 32 bits.
 // The old kernel above (one warp per row, one element per lane and step, its row in shared
 // memory) stays for the head dims and alignments this one does not take.
-template <typename T>
-struct Vector {
-  static constexpr int kSize = 16 / static_cast<int>(sizeof(T));
-};
-
-template <typename T>
-__device__ __forceinline__ void LoadVector(const T* p, float* out) {
-  const uint4 raw = *reinterpret_cast<const uint4*>(p);
-  const T* e = reinterpret_cast<const T*>(&raw);
-#pragma unroll
-  for (int i = 0; i < Vector<T>::kSize; ++i) out[i] = Load(e, i);
-}
-
-template <typename T>
-__device__ __forceinline__ void StoreVector(T* p, const float* in) {
-  uint4 raw;
-  T* e = reinterpret_cast<T*>(&raw);
-#pragma unroll
-  for (int i = 0; i < Vector<T>::kSize; ++i) Store(e, i, in[i]);
-  *reinterpret_cast<uint4*>(p) = raw;
-}
-
 __device__ __forceinline__ float SegmentSum(float v, unsigned mask, int width) {
   for (int offset = width / 2; offset > 0; offset >>= 1) {
     v += __shfl_xor_sync(mask, v, offset, width);
@@ -131,7 +105,7 @@ __device__ __forceinline__ float SegmentSum(float v, unsigned mask, int width) {
 template <typename T>
 __global__ void QkNormRopeVectorKernel(QkNormRopeArgs a, unsigned total_rows, int width,
                                        int log2_width) {
-  constexpr int V = Vector<T>::kSize;
+  constexpr int V = kLanes<T>;
   const unsigned thread = blockIdx.x * blockDim.x + threadIdx.x;
   const unsigned row_in_all = thread >> log2_width;
   if (row_in_all >= total_rows) return;  // whole segments leave together (width divides 32)
@@ -209,7 +183,7 @@ bool Aligned(const void* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; }
 // Launches the vectorised kernel when it takes these arguments (see above); false otherwise.
 template <typename T>
 bool LaunchVector(const QkNormRopeArgs& a, cudaStream_t stream, int* code) {
-  constexpr int V = Vector<T>::kSize;
+  constexpr int V = kLanes<T>;
   const int64_t d = a.head_dim;
   const int64_t width = d / V;
   const int64_t rows = 2 * a.batch * a.tokens * a.heads;

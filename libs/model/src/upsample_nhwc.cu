@@ -2,34 +2,12 @@
 // channels.
 #include "upsample_nhwc.hpp"
 
-#include <cuda_bf16.h>
-#include <cuda_fp16.h>
-#include <cuda_runtime.h>
-
 #include <cstdint>
+
+#include "cuda_vector.cuh"
 
 namespace colon3r::model::cuda {
 namespace {
-
-__device__ __forceinline__ float ToFloat(float v) { return v; }
-__device__ __forceinline__ float ToFloat(__half v) { return __half2float(v); }
-__device__ __forceinline__ float ToFloat(__nv_bfloat16 v) { return __bfloat162float(v); }
-__device__ __forceinline__ void FromFloat(float v, float* out) { *out = v; }
-__device__ __forceinline__ void FromFloat(float v, __half* out) { *out = __float2half_rn(v); }
-__device__ __forceinline__ void FromFloat(float v, __nv_bfloat16* out) {
-  *out = __float2bfloat16_rn(v);
-}
-
-template <typename T>
-constexpr int kLanes = 16 / static_cast<int>(sizeof(T));
-
-template <typename T>
-__device__ __forceinline__ void Load(const T* p, float* out) {
-  const uint4 raw = *reinterpret_cast<const uint4*>(p);
-  const T* e = reinterpret_cast<const T*>(&raw);
-#pragma unroll
-  for (int i = 0; i < kLanes<T>; ++i) out[i] = ToFloat(e[i]);
-}
 
 // LibTorch's area_pixel_compute_source_index for linear modes.
 __device__ __forceinline__ float SourceIndex(float scale, int dst, bool align_corners) {
@@ -67,21 +45,19 @@ __global__ void BilinearNhwcKernel(BilinearNhwcArgs a, float scale_h, float scal
   const T* in = static_cast<const T*>(a.input) +
                 ((static_cast<int64_t>(n) * in_h + h1) * in_w + w1) * c + g * V;
   float v00[V], v01[V], v10[V], v11[V];
-  Load(in, v00);
-  Load(in + w1p * c, v01);
-  Load(in + static_cast<int64_t>(h1p) * in_w * c, v10);
-  Load(in + (static_cast<int64_t>(h1p) * in_w + w1p) * c, v11);
-  uint4 raw;
-  T* e = reinterpret_cast<T*>(&raw);
+  LoadVector(in, v00);
+  LoadVector(in + w1p * c, v01);
+  LoadVector(in + static_cast<int64_t>(h1p) * in_w * c, v10);
+  LoadVector(in + (static_cast<int64_t>(h1p) * in_w + w1p) * c, v11);
+  float out[V];
 #pragma unroll
   for (int k = 0; k < V; ++k) {
-    const float v = h0lambda * (w0lambda * v00[k] + w1lambda * v01[k]) +
-                    h1lambda * (w0lambda * v10[k] + w1lambda * v11[k]);
-    FromFloat(v, &e[k]);
+    out[k] = h0lambda * (w0lambda * v00[k] + w1lambda * v01[k]) +
+             h1lambda * (w0lambda * v10[k] + w1lambda * v11[k]);
   }
-  T* out = static_cast<T*>(a.output) +
-           ((static_cast<int64_t>(n) * a.out_h + y) * a.out_w + x) * c + g * V;
-  *reinterpret_cast<uint4*>(out) = raw;
+  StoreVector(static_cast<T*>(a.output) +
+                  ((static_cast<int64_t>(n) * a.out_h + y) * a.out_w + x) * c + g * V,
+              out);
 }
 
 // LibTorch's area_pixel_compute_scale (no explicit scale factor).

@@ -223,14 +223,13 @@ Result<VggtOutput> Vggt::Forward(const at::Tensor& images_in, const VggtForwardO
     const bool training = at::GradMode::is_enabled();
     if (reference.is_cuda() && ConcurrentHeadsEnabled() &&
         (!training || ConcurrentTrainingHeadsEnabled())) {
-      if (!training) {
-        RunConcurrently(reference.device(), heads);
-      } else {
-        // Autograd runs each head's backward on its forward's stream, so the backward's heads
-        // overlap too; the memory crossing streams is marked for the caching allocator (the
-        // kept layers read by the side streams' heads, their outputs read by the losses here),
-        // and the backward joins the side streams (model::Gradients).
-        RunConcurrently(reference.device(), heads, aggregated.layers);
+      // In training autograd runs each head's backward on its forward's stream, so the
+      // backward's heads overlap too; the memory crossing streams is marked for the caching
+      // allocator (the kept layers read by the side streams' heads, their outputs read by the
+      // losses here), and the backward joins the side streams (model::Gradients).
+      RunConcurrently(reference.device(), heads,
+                      training ? aggregated.layers : std::vector<at::Tensor>{});
+      if (training) {
         MarkUsedOnCurrentStream({out.depth, out.depth_conf, out.world_points,
                                  out.world_points_conf});
       }
