@@ -169,6 +169,24 @@ TEST_F(CudaTrainingGraph, BackwardOfAnOverwrittenReplayThrowsAndNoGradReplaysAre
   EXPECT_NE(wrong.status().message().find("captured for"), std::string::npos);
 }
 
+// Every differentiable output of `out` within `out_bound` of `ref`'s scale and every gradient
+// within `grad_bound` of its largest entry (MaxRelativeError); a gradient defined in one run only
+// fails.
+void ExpectNear(const VggtOutput& out, const std::vector<at::Tensor>& grads, const VggtOutput& ref,
+                const std::vector<at::Tensor>& ref_grads, double out_bound, double grad_bound) {
+  EXPECT_LE(MaxRelativeError(out.depth, ref.depth), out_bound);
+  EXPECT_LE(MaxRelativeError(out.depth_conf, ref.depth_conf), out_bound);
+  EXPECT_LE(MaxRelativeError(out.world_points, ref.world_points), out_bound);
+  EXPECT_LE(MaxRelativeError(out.world_points_conf, ref.world_points_conf), out_bound);
+  EXPECT_LE(MaxRelativeError(out.pose_enc, ref.pose_enc), out_bound);
+  ASSERT_EQ(grads.size(), ref_grads.size());
+  for (size_t i = 0; i < grads.size(); ++i) {
+    ASSERT_EQ(grads[i].defined(), ref_grads[i].defined()) << "trainable " << i;
+    if (!grads[i].defined()) continue;
+    EXPECT_LE(MaxRelativeError(grads[i], ref_grads[i]), grad_bound) << "trainable " << i;
+  }
+}
+
 // The heads on side streams with autograd on (COLON3R_CONCURRENT_TRAINING_HEADS): the forward
 // and the backward, eager and graph-replayed, in float32 and under the official bf16 autocast,
 // against the serial order on the same weights and inputs over three rounds of in-place steps.
@@ -202,21 +220,6 @@ TEST_F(CudaTrainingGraph, ConcurrentTrainingHeadsEqualTheSerialOrder) {
   const auto gradients = [&](const VggtOutput& out) {
     return Gradients({ProbeLoss(out)}, trainable);
   };
-  const auto expect_near = [&](const VggtOutput& out, const std::vector<at::Tensor>& grads,
-                               const VggtOutput& ref, const std::vector<at::Tensor>& ref_grads,
-                               double out_bound, double grad_bound) {
-    EXPECT_LE(MaxRelativeError(out.depth, ref.depth), out_bound);
-    EXPECT_LE(MaxRelativeError(out.depth_conf, ref.depth_conf), out_bound);
-    EXPECT_LE(MaxRelativeError(out.world_points, ref.world_points), out_bound);
-    EXPECT_LE(MaxRelativeError(out.world_points_conf, ref.world_points_conf), out_bound);
-    EXPECT_LE(MaxRelativeError(out.pose_enc, ref.pose_enc), out_bound);
-    ASSERT_EQ(grads.size(), ref_grads.size());
-    for (size_t i = 0; i < grads.size(); ++i) {
-      ASSERT_EQ(grads[i].defined(), ref_grads[i].defined()) << "trainable " << i;
-      if (!grads[i].defined()) continue;
-      EXPECT_LE(MaxRelativeError(grads[i], ref_grads[i]), grad_bound) << "trainable " << i;
-    }
-  };
   for (uint64_t round = 0; round < 3; ++round) {
     for (size_t p = 0; p < precisions.size(); ++p) {
       SCOPED_TRACE(std::string(precisions[p].first) + ", round " + std::to_string(round));
@@ -233,10 +236,10 @@ TEST_F(CudaTrainingGraph, ConcurrentTrainingHeadsEqualTheSerialOrder) {
       // intermediate (an H100 run: 6.4e-4 in LoRA's gradient, where three runs before stayed
       // within 1e-4); a missing join or a reused block is still orders of magnitude more.
       const double grad_bound = p == 0 ? 1e-4 : 5e-3;
-      expect_near(*concurrent, gradients(*concurrent), *serial, serial_grads, 1e-5, grad_bound);
+      ExpectNear(*concurrent, gradients(*concurrent), *serial, serial_grads, 1e-5, grad_bound);
       auto replayed = graphs[p]->Forward(images);
       ASSERT_TRUE(replayed.ok()) << replayed.status().message();
-      expect_near(*replayed, gradients(*replayed), *serial, serial_grads, 1e-5, grad_bound);
+      ExpectNear(*replayed, gradients(*replayed), *serial, serial_grads, 1e-5, grad_bound);
       if (p + 1 == precisions.size()) {  // a step in place, which the next round must read
         c10::NoGradGuard no_grad;
         for (size_t i = 0; i < trainable.size(); ++i) {
