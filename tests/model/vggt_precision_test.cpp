@@ -540,6 +540,49 @@ TEST(CudaHeads, ChannelsLastHeadsStayWithinTheBf16Bound) {
   SetChannelsLastHeads(before);
 }
 
+// The bf16-heads forward with the aggregator's LayerScale folded into its linears
+// (COLON3R_FOLD_LAYER_SCALE; folded in float32, then cast): within the bf16 bound of the float32
+// forward of the unfolded weights, near the unfolded bf16-heads forward (the same products, one
+// rounding fewer), and graph replay equal to eager.
+TEST(CudaInference, FoldedLayerScaleStaysWithinTheBf16Bound) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const at::Device cuda(at::kCUDA);
+  const bool before = FoldLayerScaleEnabled();
+  c10::NoGradGuard no_grad;
+  for (const int64_t frames : {1, 5}) {
+    SCOPED_TRACE(frames);
+    const at::Tensor images = RandomImages(frames, 224, 280, cuda);
+    at::Tensor unfolded_depth, folded_depth;
+    VggtForwardOptions unfolded_options, folded_options;
+    SetFoldLayerScale(false);
+    ExpectBf16HeadsWithinBound(*SmallModel(cuda), images, &unfolded_options, &unfolded_depth);
+    SetFoldLayerScale(true);
+    const std::shared_ptr<Vggt> model = SmallModel(cuda);
+    ExpectBf16HeadsWithinBound(*model, images, &folded_options, &folded_depth);
+    EXPECT_TRUE(model->aggregator().frame_blocks()[0]->attn().proj().weight().scalar_type() ==
+                at::kBFloat16);
+    for (const auto& item : model->aggregator().named_parameters()) {
+      const std::string& key = item.key();
+      if (key.size() > 6 && key.compare(key.size() - 6, 6, ".gamma") == 0) {
+        EXPECT_TRUE(at::equal(item.value(), at::ones_like(item.value()))) << key;
+      }
+    }
+    EXPECT_LE(MeanRelativeError(folded_depth, unfolded_depth), 0.01);
+    auto graph = VggtGraph::Capture(model, {1, frames, 3, 224, 280}, folded_options);
+    ASSERT_TRUE(graph.ok()) << graph.status().message();
+    auto replayed = (*graph)->Run(images);
+    ASSERT_TRUE(replayed.ok()) << replayed.status().message();
+    EXPECT_LE(MaxRelativeError(replayed->depth, folded_depth), 1e-5);
+  }
+  SetFoldLayerScale(before);
+}
+
+TEST(FoldLayerScaleSwitchDeathTest, StartsAsTheEnvironmentSays) {
+  // off until measured
+  ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_FOLD_LAYER_SCALE", &FoldLayerScaleEnabled,
+                                         /*unset=*/false);
+}
+
 TEST(ChannelsLastHeadsSwitchDeathTest, StartsAsTheEnvironmentSays) {
   // off until measured
   ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_CHANNELS_LAST_HEADS",

@@ -4,10 +4,13 @@
 #include <ATen/ATen.h>
 #include <c10/core/GradMode.h>
 
+#include <map>
+#include <string>
 #include <vector>
 
 #include "colon3r/core/check.hpp"
 #include "colon3r/model/checkpoint.hpp"
+#include "colon3r/model/lora.hpp"
 #include "colon3r/testing/status_matchers.hpp"
 #include "test_util.hpp"
 
@@ -81,6 +84,63 @@ TEST(Vggt, ChannelsLastHeadsEqualTheContiguousLayout) {
   EXPECT_TRUE(trained.depth.requires_grad());
   EXPECT_LE(MaxRelativeError(trained.depth, contiguous.depth), 1e-12);
   SetChannelsLastHeads(before);
+}
+
+bool EndsWith(const std::string& s, const std::string& tail) {
+  return s.size() >= tail.size() && s.compare(s.size() - tail.size(), tail.size(), tail) == 0;
+}
+
+// Folding the aggregator's LayerScale into the linears before it computes the same function
+// (float64: 1e-12), LoRA adapters on proj included; the state dict keeps its keys, the folded
+// gammas become ones, the camera head's trunk keeps its own, and a second fold changes nothing.
+TEST(Vggt, FoldedLayerScaleComputesTheSameFunction) {
+  auto model = TinyFloat64Model();
+  LoraOptions lora;
+  lora.rank = 2;
+  lora.last_global_blocks = 1;
+  ASSERT_OK(ApplyLora(*model, lora, 3));
+  colon3r::ManualSeedCpu(6);
+  std::map<std::string, at::Tensor> camera_gammas;
+  {
+    c10::NoGradGuard no_grad;
+    // Gammas away from one and adapters away from zero, so that a missed row, bias or lora_B
+    // shows.
+    for (const auto& item : model->named_parameters()) {
+      if (EndsWith(item.key(), "lora_B")) item.value().copy_(at::rand_like(item.value()) - 0.5);
+      if (!EndsWith(item.key(), ".gamma")) continue;
+      item.value().copy_(at::rand_like(item.value()) + 0.5);
+      if (item.key().rfind("camera_head.", 0) == 0) {
+        camera_gammas[item.key()] = item.value().clone();
+      }
+    }
+  }
+  ASSERT_FALSE(camera_gammas.empty());
+  const std::vector<std::string> keys = model->named_parameters().keys();
+  const at::Tensor images = at::rand({1, 3, 3, 28, 42}, at::kDouble);
+  c10::NoGradGuard no_grad;
+  ASSERT_OK_AND_ASSIGN(VggtOutput reference, model->Forward(images));
+  for (int fold = 0; fold < 2; ++fold) {
+    SCOPED_TRACE(fold);
+    model->FoldLayerScale();
+    ASSERT_OK_AND_ASSIGN(VggtOutput folded, model->Forward(images));
+    EXPECT_LE(MaxRelativeError(folded.depth, reference.depth), 1e-12);
+    EXPECT_LE(MaxRelativeError(folded.depth_conf, reference.depth_conf), 1e-12);
+    EXPECT_LE(MaxRelativeError(folded.world_points, reference.world_points), 1e-12);
+    EXPECT_LE(MaxRelativeError(folded.pose_enc, reference.pose_enc), 1e-12);
+  }
+  EXPECT_EQ(model->named_parameters().keys(), keys);
+  int ones = 0;
+  for (const auto& item : model->named_parameters()) {
+    if (!EndsWith(item.key(), ".gamma")) continue;
+    if (item.key().rfind("aggregator.", 0) == 0) {
+      EXPECT_TRUE(at::equal(item.value(), at::ones_like(item.value()))) << item.key();
+      ++ones;
+    } else {
+      EXPECT_TRUE(at::equal(item.value(), camera_gammas.at(item.key()))) << item.key();
+    }
+  }
+  const auto& config = model->config();
+  EXPECT_EQ(ones, 2 * (config.dino_depth + 2 * config.depth));
 }
 
 TEST(Vggt, ForwardRejectsImagesOutsideTheInputContract) {

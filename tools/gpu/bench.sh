@@ -25,10 +25,11 @@
 #            two switches (off by default until measured) off, then the three heads on three
 #            CUDA streams (COLON3R_CONCURRENT_HEADS), channels-last token maps in the DPT heads
 #            (COLON3R_CHANNELS_LAST_HEADS), both: the A/B;
-#   kernel   the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames with the
-#            heads' NHWC resize kernel (COLON3R_FAST_UPSAMPLE=on), then LibTorch's: the A/B of
-#            the newest kernel (on 2026-12-25 at 4fdd23e this part was the A/B of the vectorised
-#            q/k kernel, COLON3R_QK_NORM_ROPE_VECTORISED);
+#   kernel   the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames, the A/B of the
+#            newest inference switches, COLON3R_BENCH_KERNEL_SWITCHES (one or two; default the
+#            heads' NHWC resize kernel COLON3R_FAST_UPSAMPLE and the folded LayerScale
+#            COLON3R_FOLD_LAYER_SCALE): both off, each alone, both on (on 2026-12-25 at 4fdd23e
+#            this part was the A/B of the vectorised q/k kernel, COLON3R_QK_NORM_ROPE_VECTORISED);
 #   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
 #            RoPE kernel on and off (its gain, and its error against float32), then the
 #            aggregator alone (no head): the heads are the difference;
@@ -73,13 +74,22 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads kernel split update reliability
       done | tee "$R/bench-heads.md"
       ;;
     kernel)
-      # A switch set to off beforehand (its GPU test failed, tools/gpu/session.sh) stays off.
-      for fast in ${COLON3R_FAST_UPSAMPLE:-on} off; do
-        echo "kernel: COLON3R_FAST_UPSAMPLE=$fast"
-        COLON3R_FAST_UPSAMPLE=$fast "$BIN" bench-predict --config vggt_1b \
+      # The A/B of the newest inference switches (default: the NHWC resize kernel, the folded
+      # LayerScale), both off, each alone, both on. A switch set to off beforehand (its GPU test
+      # failed, tools/gpu/session.sh) stays off: the runs that need it on are skipped.
+      read -r -a sw <<< "${COLON3R_BENCH_KERNEL_SWITCHES:-COLON3R_FAST_UPSAMPLE COLON3R_FOLD_LAYER_SCALE}"
+      for combo in "off off" "on off" "off on" "on on"; do
+        set -- $combo
+        if { [ "$1" = on ] && [ "${!sw[0]:-}" = off ]; } ||
+           { [ "$2" = on ] && [ "${sw[1]:-}" != "" ] && [ "${!sw[1]:-}" = off ]; }; then
+          echo "kernel: $combo skipped (switched off)"; continue
+        fi
+        [ -z "${sw[1]:-}" ] && [ "$2" = on ] && continue
+        echo "kernel: ${sw[0]}=$1${sw[1]:+ ${sw[1]}=$2}"
+        env "${sw[0]}=$1" ${sw[1]:+"${sw[1]}=$2"} "$BIN" bench-predict --config vggt_1b \
           --frames "${COLON3R_BENCH_FRAMES:-1,8,32}" --device cuda --precision bf16-heads \
           --attention auto --graph --iters "$ITERS" --warmup 3 \
-          --json "$R/bench-kernel-$fast.json"
+          --json "$R/bench-kernel-$1-$2.json"
       done | tee "$R/bench-kernel.md"
       ;;
     split)

@@ -221,7 +221,27 @@ LayerScale::LayerScale(int64_t dim, double init_value, const at::TensorOptions& 
   gamma_ = register_parameter("gamma", at::empty({dim}, options));
 }
 
-void LayerScale::ResetParameters(at::Generator& /*generator*/) { gamma_.fill_(init_value_); }
+void LayerScale::ResetParameters(at::Generator& /*generator*/) {
+  gamma_.fill_(init_value_);
+  folded_ = false;
+}
+
+void LayerScale::FoldInto(Linear& linear) {
+  if (folded_) return;
+  COLON3R_CHECK(linear.out_features() == gamma_.size(0) &&
+                linear.weight().scalar_type() == gamma_.scalar_type() &&
+                linear.weight().device() == gamma_.device())
+      << "LayerScale [" << gamma_.size(0) << "] " << gamma_.scalar_type()
+      << " cannot fold into a Linear of " << linear.out_features() << " outputs, "
+      << linear.weight().scalar_type();
+  c10::NoGradGuard no_grad;
+  const at::Tensor rows = gamma_.unsqueeze(1);
+  linear.weight().mul_(rows);
+  if (linear.bias().defined()) linear.bias().mul_(gamma_);
+  if (linear.has_low_rank_adapter()) linear.lora_b().mul_(rows);
+  gamma_.fill_(1.0);
+  folded_ = true;
+}
 
 Conv2d::Conv2d(int64_t in_channels, int64_t out_channels, int64_t kernel, int64_t stride,
                int64_t padding, bool bias, const at::TensorOptions& options)
@@ -381,6 +401,11 @@ Block::Block(const BlockOptions& o, const at::TensorOptions& options) : torch::n
   mlp_ = register_module(
       "mlp", std::make_shared<Mlp>(o.dim, o.dim * o.mlp_ratio, o.dim, options, o.linear_init));
   ls2_ = register_module("ls2", std::make_shared<LayerScale>(o.dim, o.layer_scale, options));
+}
+
+void Block::FoldLayerScale() {
+  ls1_->FoldInto(attn_->proj());
+  ls2_->FoldInto(mlp_->fc2());
 }
 
 at::Tensor Block::Forward(const at::Tensor& x, const Rope2D* rope) const {

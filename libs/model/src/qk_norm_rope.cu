@@ -102,45 +102,26 @@ __device__ __forceinline__ float SegmentSum(float v, unsigned mask, int width) {
   return v;
 }
 
-template <typename T>
-__global__ void QkNormRopeVectorKernel(QkNormRopeArgs a, unsigned total_rows, int width,
-                                       int log2_width) {
-  constexpr int V = kLanes<T>;
-  const unsigned thread = blockIdx.x * blockDim.x + threadIdx.x;
-  const unsigned row_in_all = thread >> log2_width;
-  if (row_in_all >= total_rows) return;  // whole segments leave together (width divides 32)
-  const int lane = static_cast<int>(thread & static_cast<unsigned>(width - 1));
-  const int warp_lane = static_cast<int>(threadIdx.x & 31U);
-  const unsigned mask = width == 32 ? 0xffffffffU
-                                    : ((1U << width) - 1U) << (warp_lane & ~(width - 1));
-  const auto heads = static_cast<unsigned>(a.heads);
-  const auto tokens = static_cast<unsigned>(a.tokens);
-  const auto batch = static_cast<unsigned>(a.batch);
-  unsigned row = row_in_all;
-  const unsigned h = row % heads;
-  row /= heads;
-  const unsigned n = row % tokens;
-  row /= tokens;
-  const unsigned b = row % batch;
-  const unsigned slot = row / batch;
-  const int d = static_cast<int>(a.head_dim);
-  const int first = lane * V;  // this thread's first element of the head vector
+// Which head vector a flat row index names: slot (0 q, 1 k), batch, token, head.
+struct RowCoordinates {
+  unsigned slot, b, n, h;
+};
+__device__ __forceinline__ RowCoordinates RowOf(unsigned row, const QkNormRopeArgs& a) {
+  RowCoordinates r{};
+  r.h = row % static_cast<unsigned>(a.heads);
+  row /= static_cast<unsigned>(a.heads);
+  r.n = row % static_cast<unsigned>(a.tokens);
+  row /= static_cast<unsigned>(a.tokens);
+  r.b = row % static_cast<unsigned>(a.batch);
+  r.slot = row / static_cast<unsigned>(a.batch);
+  return r;
+}
 
-  const int64_t* pos = a.positions + static_cast<int64_t>(b) * a.positions_batch_stride + n * 2;
-  const T* src = static_cast<const T*>(a.qkv) + static_cast<int64_t>(b) * a.stride_batch +
-                 static_cast<int64_t>(n) * a.stride_token + slot * a.stride_slot +
-                 h * a.stride_head + first;
-  float x[V];
-  LoadVector(src, x);
-  const int half = d / 2;
-  const int quarter = d / 4;
-  const int axis = first < half ? 0 : 1;  // half % V == 0: one axis per thread
-  const int j = first - axis * half;
-  const int64_t t = pos[axis] * half + j;
-  float c[V], s[V];
-  LoadVector(static_cast<const T*>(a.cos) + t, c);
-  LoadVector(static_cast<const T*>(a.sin) + t, s);
-
+// The affine LayerNorm of a head vector held V elements per lane over a segment of `width`
+// lanes, in place; weight / bias may be null.
+template <typename T, int V>
+__device__ __forceinline__ void NormaliseSegment(float (&x)[V], unsigned mask, int width, int d,
+                                                 float eps, const T* weight, const T* bias) {
   float sum = 0.0F;
 #pragma unroll
   for (int i = 0; i < V; ++i) sum += x[i];
@@ -151,12 +132,10 @@ __global__ void QkNormRopeVectorKernel(QkNormRopeArgs a, unsigned total_rows, in
     const float centred = x[i] - mean;
     squares += centred * centred;
   }
-  const float rstd = rsqrtf(SegmentSum(squares, mask, width) / static_cast<float>(d) + a.eps);
-  const T* weight = static_cast<const T*>(slot == 0 ? a.q_weight : a.k_weight);
-  const T* bias = static_cast<const T*>(slot == 0 ? a.q_bias : a.k_bias);
+  const float rstd = rsqrtf(SegmentSum(squares, mask, width) / static_cast<float>(d) + eps);
   float w[V], bi[V];
-  if (weight != nullptr) LoadVector(weight + first, w);
-  if (bias != nullptr) LoadVector(bias + first, bi);
+  if (weight != nullptr) LoadVector(weight, w);
+  if (bias != nullptr) LoadVector(bias, bi);
 #pragma unroll
   for (int i = 0; i < V; ++i) {
     float v = (x[i] - mean) * rstd;
@@ -164,6 +143,41 @@ __global__ void QkNormRopeVectorKernel(QkNormRopeArgs a, unsigned total_rows, in
     if (bias != nullptr) v += bi[i];
     x[i] = v;
   }
+}
+
+template <typename T>
+__global__ void QkNormRopeVectorKernel(QkNormRopeArgs a, unsigned total_rows, int width,
+                                       int log2_width) {
+  constexpr int V = kLanes<T>;
+  const unsigned thread = blockIdx.x * blockDim.x + threadIdx.x;
+  const unsigned row = thread >> log2_width;
+  if (row >= total_rows) return;  // whole segments leave together (width divides 32)
+  const int lane = static_cast<int>(thread & static_cast<unsigned>(width - 1));
+  const int warp_lane = static_cast<int>(threadIdx.x & 31U);
+  const unsigned mask = width == 32 ? 0xffffffffU
+                                    : ((1U << width) - 1U) << (warp_lane & ~(width - 1));
+  const RowCoordinates r = RowOf(row, a);
+  const int d = static_cast<int>(a.head_dim);
+  const int first = lane * V;  // this thread's first element of the head vector
+
+  const T* src = static_cast<const T*>(a.qkv) + static_cast<int64_t>(r.b) * a.stride_batch +
+                 static_cast<int64_t>(r.n) * a.stride_token + r.slot * a.stride_slot +
+                 r.h * a.stride_head + first;
+  float x[V];
+  LoadVector(src, x);
+  const int half = d / 2;
+  const int quarter = d / 4;
+  const int axis = first < half ? 0 : 1;  // half % V == 0: one axis per thread
+  const int j = first - axis * half;
+  const int64_t* pos = a.positions + static_cast<int64_t>(r.b) * a.positions_batch_stride + r.n * 2;
+  const int64_t t = pos[axis] * half + j;
+  float c[V], s[V];
+  LoadVector(static_cast<const T*>(a.cos) + t, c);
+  LoadVector(static_cast<const T*>(a.sin) + t, s);
+  const T* weight = static_cast<const T*>(r.slot == 0 ? a.q_weight : a.k_weight);
+  const T* bias = static_cast<const T*>(r.slot == 0 ? a.q_bias : a.k_bias);
+  NormaliseSegment<T, V>(x, mask, width, d, a.eps, weight == nullptr ? nullptr : weight + first,
+                         bias == nullptr ? nullptr : bias + first);
   // Rotate-half within each half: element j pairs with j + quarter (negated) or j - quarter.
   const bool low = j < quarter;
   const int partner_lane = lane + (low ? 1 : -1) * (quarter / V);
@@ -173,8 +187,8 @@ __global__ void QkNormRopeVectorKernel(QkNormRopeArgs a, unsigned total_rows, in
     const float p = __shfl_sync(mask, x[i], partner_lane, width);
     out[i] = x[i] * c[i] + (low ? -p : p) * s[i];
   }
-  T* dst = static_cast<T*>(slot == 0 ? a.q_out : a.k_out) +
-           (static_cast<int64_t>(b * heads + h) * tokens + n) * d + first;
+  T* dst = static_cast<T*>(r.slot == 0 ? a.q_out : a.k_out) +
+           (static_cast<int64_t>(r.b * static_cast<unsigned>(a.heads) + r.h) * a.tokens + r.n) * d + first;
   StoreVector(dst, out);
 }
 

@@ -113,12 +113,20 @@ Status Vggt::SetInferencePrecision(InferencePrecision precision, VggtForwardOpti
       }
     }
   }
+  if (bf16_aggregator && FoldLayerScaleEnabled()) FoldLayerScale();
   for (const auto& [module, bf16] : modules) {
     if (bf16) module->to(at::kBFloat16);
   }
   options->autocast_dtype.reset();
   if (precision == InferencePrecision::kAutocastBf16) options->autocast_dtype = at::kBFloat16;
   return OkStatus();
+}
+
+void Vggt::FoldLayerScale() {
+  for (const auto* blocks : {&aggregator_->patch_embed().blocks(), &aggregator_->frame_blocks(),
+                             &aggregator_->global_blocks()}) {
+    for (const std::shared_ptr<Block>& block : *blocks) block->FoldLayerScale();
+  }
 }
 
 Vggt::Vggt(const VggtConfig& config, const at::TensorOptions& options)
@@ -252,7 +260,14 @@ ProcessSwitch g_concurrent_heads{"COLON3R_CONCURRENT_HEADS", /*unset=*/true};
 // On by default since measured (PERF.md, 2026-12-25, H100, small at 224 px, bf16, graphs, the
 // teacher overlapped: 52.5 -> 44.3 ms per update); its GPU test passed in the same call.
 ProcessSwitch g_concurrent_training_heads{"COLON3R_CONCURRENT_TRAINING_HEADS", /*unset=*/true};
+
+// Off until measured (PERF.md, 2026-12-25, second session).
+ProcessSwitch g_fold_layer_scale{"COLON3R_FOLD_LAYER_SCALE", /*unset=*/false};
 }  // namespace
+
+void SetFoldLayerScale(bool enabled) { g_fold_layer_scale.Set(enabled); }
+
+bool FoldLayerScaleEnabled() { return g_fold_layer_scale.Enabled(); }
 
 void SetConcurrentHeads(bool enabled) { g_concurrent_heads.Set(enabled); }
 

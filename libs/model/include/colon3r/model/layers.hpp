@@ -96,13 +96,21 @@ class LayerNorm : public torch::nn::Module, public Initializable {
 class LayerScale : public torch::nn::Module, public Initializable {
  public:
   LayerScale(int64_t dim, double init_value, const at::TensorOptions& options);
-  at::Tensor Forward(const at::Tensor& x) const { return x * gamma_; }
+  at::Tensor Forward(const at::Tensor& x) const { return folded_ ? x : x * gamma_; }
   void ResetParameters(at::Generator& generator) override;
   const at::Tensor& gamma() const { return gamma_; }
+  // For inference: gamma * linear(x) becomes linear(x) of `linear`'s output rows (weight, bias,
+  // lora_B) scaled by gamma, and gamma ones, so the model stays a valid VGGT whose LayerScale is
+  // skipped (one element-wise pass less per sublayer). Needs linear's out_features == dim and the
+  // same dtype and device; one-way (the weights are changed in place, without autograd); weights
+  // loaded into this module afterwards would have their gamma ignored.
+  void FoldInto(Linear& linear);
+  bool folded() const { return folded_; }
 
  private:
   at::Tensor gamma_;
   double init_value_;
+  bool folded_ = false;
 };
 
 // 2-D convolution. weight [out,in,k,k], bias [out].
@@ -239,6 +247,8 @@ class Block : public torch::nn::Module {
   at::Tensor Forward(const at::Tensor& x, const Rope2D* rope = nullptr) const;
   Attention& attn() const { return *attn_; }
   Mlp& mlp() const { return *mlp_; }
+  // ls1 into attn.proj, ls2 into mlp.fc2 (LayerScale::FoldInto).
+  void FoldLayerScale();
 
  private:
   std::shared_ptr<LayerNorm> norm1_;

@@ -94,7 +94,14 @@ class Vggt : public torch::nn::Module {
   // Casts the modules of a float32 model for `precision` and sets `options->autocast_dtype`
   // to match; FailedPrecondition unless the model is float32 and, for the reduced precisions,
   // on CUDA. One-way: a bf16 module is not cast back.
+  // With bf16 / bf16-heads and COLON3R_FOLD_LAYER_SCALE on, it first folds the aggregator's
+  // LayerScale into the linears before it (FoldLayerScale), in float32, before the cast.
   Status SetInferencePrecision(InferencePrecision precision, VggtForwardOptions* options);
+  // Folds the LayerScale of every aggregator block (DINO, frame, global) into the attention's
+  // proj and the MLP's fc2 (LayerScale::FoldInto): the same function up to rounding, one
+  // element-wise pass less per sublayer. For inference; one-way. The camera head's trunk (float32,
+  // a few tokens) keeps its LayerScale.
+  void FoldLayerScale();
 
   // images: [B,S,3,H,W] or [S,3,H,W] (B = 1), RGB in [0,1], floating (converted to the
   // aggregator's dtype and device; the aggregated tokens to each head's dtype), H and W
@@ -132,6 +139,10 @@ class Vggt : public torch::nn::Module {
 // GPU tests.
 void SetConcurrentHeads(bool enabled);
 bool ConcurrentHeadsEnabled();
+// Whether SetInferencePrecision folds the aggregator's LayerScale (Vggt::FoldLayerScale) for the
+// bf16 precisions: off until measured; on with COLON3R_FOLD_LAYER_SCALE=on (or 1). Process-wide.
+void SetFoldLayerScale(bool enabled);
+bool FoldLayerScaleEnabled();
 // The same with autograd on (a training forward; COLON3R_CONCURRENT_HEADS on too): autograd
 // runs each head's backward on its forward's stream, so the heads' backward overlaps as well;
 // every backward of such a forward goes through model::Gradients, which joins the side streams.
