@@ -3,7 +3,8 @@
 # compiled on the GPU machine, whose calls are few and short: a build error there costs the call.
 # Where Colon3rDependencies.cmake found it possible (COLON3R_CUDA_CHECK), these targets compile
 # them here too, into objects that nothing links:
-#   - libs/model/src/qk_norm_rope.cu, upsample_nhwc.cu and libs/reliability/src/pair_pixels_cuda.cu
+#   - libs/model/src/qk_norm_rope.cu, upsample_nhwc.cu, nhwc_epilogue.cu and
+#     libs/reliability/src/pair_pixels_cuda.cu
 #     with nvcc (sm_90, as the GPU build);
 #   - torch_compat.cpp, layers.cpp, dpt_head.cpp and pair_pixels.cpp (the CUDA branches beyond
 #     cmd_info's one string) with COLON3R_WITH_CUDA=1 under the tree's warnings (and -Werror where
@@ -14,6 +15,7 @@ if(NOT COLON3R_CUDA_CHECK)
 endif()
 add_library(colon3r_cuda_check_device OBJECT ${PROJECT_SOURCE_DIR}/libs/model/src/qk_norm_rope.cu
                                              ${PROJECT_SOURCE_DIR}/libs/model/src/upsample_nhwc.cu
+                                             ${PROJECT_SOURCE_DIR}/libs/model/src/nhwc_epilogue.cu
                                              ${PROJECT_SOURCE_DIR}/libs/reliability/src/pair_pixels_cuda.cu)
 add_library(colon3r_cuda_check_host OBJECT ${PROJECT_SOURCE_DIR}/libs/tensor/src/torch_compat.cpp
                                            ${PROJECT_SOURCE_DIR}/libs/model/src/layers.cpp

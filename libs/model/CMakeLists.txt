@@ -11,10 +11,11 @@ colon3r_add_library(model
 # Written into checkpoint manifests (one file, so that a version bump recompiles only it).
 set_source_files_properties(src/checkpoint_manifest.cpp PROPERTIES
   COMPILE_DEFINITIONS COLON3R_VERSION_STRING="${PROJECT_VERSION}")
-# The fused q/k LayerNorm + RoPE kernel of the attention blocks and the DPT heads' NHWC
-# bilinear resize (inference on CUDA).
+# The fused q/k LayerNorm + RoPE kernel of the attention blocks, the DPT heads' NHWC bilinear
+# resize and convolution epilogue (inference on CUDA).
 # Its own object library, so that nvcc sees none of LibTorch's interface flags.
 if(COLON3R_WITH_CUDA)
-  add_library(colon3r_model_cuda OBJECT src/qk_norm_rope.cu src/upsample_nhwc.cu)
+  add_library(colon3r_model_cuda OBJECT src/qk_norm_rope.cu src/upsample_nhwc.cu
+                                         src/nhwc_epilogue.cu)
   target_sources(colon3r_model PRIVATE $<TARGET_OBJECTS:colon3r_model_cuda>)
 endif()

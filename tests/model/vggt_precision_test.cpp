@@ -642,9 +642,107 @@ TEST(CudaUpsample, NhwcKernelEqualsLibTorch) {
 }
 
 TEST(FastUpsampleSwitchDeathTest, StartsAsTheEnvironmentSays) {
-  // off until measured
+  // on since measured
   ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_FAST_UPSAMPLE",
-                                         &FastUpsampleEnabled, /*unset=*/false);
+                                         &FastUpsampleEnabled, /*unset=*/true);
+}
+
+// COLON3R_FUSED_HEAD_EPILOGUE's kernel against the operators it replaces, on channels-last maps
+// of the heads' shapes, for every combination of its terms: in place (the kernel ran), float32
+// within 1e-6 of the largest value, half / bf16 within two roundings of it (the operators round
+// after each of up to four terms, the kernel once). A channel count it does not take (20 in half
+// / bf16), an NCHW map and autograd on take the operators: equal exactly, a new tensor.
+TEST(CudaEpilogue, KernelEqualsTheOperators) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  struct Restore {
+    bool fused = FusedHeadEpilogueEnabled();
+    ~Restore() { SetFusedHeadEpilogue(fused); }
+  } restore;
+  c10::NoGradGuard no_grad;
+  at::Generator generator = at::detail::createCPUGenerator(43);
+  auto random = [&](at::IntArrayRef sizes, at::ScalarType type) {
+    return at::randn(sizes, generator, at::kFloat).to(at::kCUDA, type);
+  };
+  const std::vector<std::array<int64_t, 4>> shapes = {
+      {2, 256, 37, 37}, {3, 128, 30, 21}, {1, 32, 7, 9}, {2, 20, 5, 6}};
+  for (const auto& [n, c, h, w] : shapes) {
+    for (const at::ScalarType type : {at::kFloat, at::kHalf, at::kBFloat16}) {
+      for (int terms = 1; terms < 16; ++terms) {  // bits: bias, position, skip, relu
+        SCOPED_TRACE(std::to_string(c) + " x " + std::to_string(h) + " x " + std::to_string(w) +
+                     ", " + c10::toString(type) + ", terms " + std::to_string(terms));
+        const at::Tensor x =
+            random({n, c, h, w}, type).contiguous(at::MemoryFormat::ChannelsLast);
+        const at::Tensor bias = (terms & 1) != 0 ? random({c}, type) : at::Tensor();
+        ConvEpilogue e;
+        if ((terms & 2) != 0) e.position = random({h, w, c}, type);
+        if ((terms & 4) != 0) {
+          e.skip = random({n, c, h, w}, type).contiguous(at::MemoryFormat::ChannelsLast);
+        }
+        e.relu = (terms & 8) != 0;
+        SetFusedHeadEpilogue(false);
+        const at::Tensor reference = ConvolutionEpilogue(x, bias, e);
+        ASSERT_NE(reference.data_ptr(), x.data_ptr());
+        SetFusedHeadEpilogue(true);
+        const at::Tensor input = x.clone(at::MemoryFormat::ChannelsLast);
+        const at::Tensor fused = ConvolutionEpilogue(input, bias, e);
+        ASSERT_EQ(fused.sizes(), reference.sizes());
+        const bool kernel = c % (type == at::kFloat ? 4 : 8) == 0;
+        EXPECT_EQ(fused.data_ptr() == input.data_ptr(), kernel);
+        const at::Tensor r = reference.to(at::kFloat);
+        const double error = (fused.to(at::kFloat) - r).abs().max().item<double>();
+        const double bound = type == at::kFloat ? 1e-6 : type == at::kHalf ? 0x1p-10 : 0x1p-7;
+        EXPECT_LE(error, bound * r.abs().max().item<double>());
+        if (!kernel) {
+          EXPECT_EQ(error, 0.0);
+        }
+        // NCHW and autograd on: the operators.
+        const at::Tensor nchw = ConvolutionEpilogue(x.contiguous(), bias, e);
+        EXPECT_TRUE(at::equal(nchw, reference));
+        c10::AutoGradMode grad(true);
+        const at::Tensor with_grad = x.clone(at::MemoryFormat::ChannelsLast);
+        EXPECT_TRUE(at::equal(ConvolutionEpilogue(with_grad, bias, e), reference));
+      }
+    }
+  }
+}
+
+// The bf16-heads forward with the heads' epilogue kernel: within the bf16 bound of float32, near
+// the operator path (one rounding per convolution fewer), and graph replay equal to eager.
+TEST(CudaEpilogue, FusedHeadsStayWithinTheBf16Bound) {
+  if (!CudaAvailable()) GTEST_SKIP() << "no CUDA device";
+  const at::Device cuda(at::kCUDA);
+  const bool before = FusedHeadEpilogueEnabled();
+  c10::NoGradGuard no_grad;
+  for (const int64_t frames : {1, 5}) {
+    SCOPED_TRACE(frames);
+    const at::Tensor images = RandomImages(frames, 224, 280, cuda);
+    const std::shared_ptr<Vggt> model = SmallModel(cuda);
+    VggtForwardOptions options;
+    SetFusedHeadEpilogue(true);
+    at::Tensor depth;
+    ExpectBf16HeadsWithinBound(*model, images, &options, &depth);
+    auto fused = model->Forward(images, options);
+    ASSERT_TRUE(fused.ok()) << fused.status().message();
+    SetFusedHeadEpilogue(false);
+    auto operators = model->Forward(images, options);
+    ASSERT_TRUE(operators.ok()) << operators.status().message();
+    EXPECT_LE(MeanRelativeError(fused->depth, operators->depth), 0.01);
+    EXPECT_LE(MaxRelativeError(fused->world_points, operators->world_points), 0.02);
+    SetFusedHeadEpilogue(true);
+    auto graph = VggtGraph::Capture(model, {1, frames, 3, 224, 280}, options);
+    ASSERT_TRUE(graph.ok()) << graph.status().message();
+    auto replayed = (*graph)->Run(images);
+    ASSERT_TRUE(replayed.ok()) << replayed.status().message();
+    EXPECT_LE(MaxRelativeError(replayed->depth, fused->depth), 1e-5);
+    EXPECT_LE(MaxRelativeError(replayed->world_points, fused->world_points), 1e-5);
+  }
+  SetFusedHeadEpilogue(before);
+}
+
+TEST(FusedHeadEpilogueSwitchDeathTest, StartsAsTheEnvironmentSays) {
+  // off until measured
+  ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_FUSED_HEAD_EPILOGUE",
+                                         &FusedHeadEpilogueEnabled, /*unset=*/false);
 }
 
 TEST(ConcurrentHeadsSwitchDeathTest, TrainingHeadsStartAsTheEnvironmentSays) {

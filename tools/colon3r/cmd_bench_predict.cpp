@@ -99,7 +99,9 @@ Reference ReferenceOf(const model::VggtOutput& out) {
 }
 
 struct Errors {
-  double depth = 0, depth_conf = 0, points = 0, pose = 0;
+  // pose: the largest absolute difference of the pose encoding (the table's column);
+  // pose_mean: the mean one (the log and JSON), steadier across roundings than a maximum.
+  double depth = 0, depth_conf = 0, points = 0, pose = 0, pose_mean = 0;
 };
 
 Errors Compare(const Reference& got, const Reference& ref) {
@@ -111,6 +113,7 @@ Errors Compare(const Reference& got, const Reference& ref) {
   e.depth_conf = mean_rel(got.depth_conf, ref.depth_conf);
   e.points = ((got.points - ref.points).norm() / ref.points.norm().clamp_min(1e-12)).item<double>();
   e.pose = (got.pose_enc - ref.pose_enc).abs().max().item<double>();
+  e.pose_mean = (got.pose_enc - ref.pose_enc).abs().mean().item<double>();
   return e;
 }
 
@@ -211,10 +214,11 @@ class ResultTable {
     markdown_ += line;
     GetLogger("bench")->info(
         "frames={} precision={} attention={} fused={} graph={} median_ms={:.1f} p90_ms={:.1f} "
-        "peak_alloc_gib={:.2f} depth_rel_err={:.2e} points_rel_err={:.2e}",
+        "peak_alloc_gib={:.2f} depth_rel_err={:.2e} points_rel_err={:.2e} "
+        "pose_mean_abs_err={:.2e}",
         frames, model::InferencePrecisionName(precision), AttentionBackendName(backend), fused,
         graph,
-        t.median, t.p90, t.alloc_gib, e.depth, e.points);
+        t.median, t.p90, t.alloc_gib, e.depth, e.points, e.pose_mean);
     rows_.push_back({{"frames", frames}, {"size", plan_.size},
                      {"precision", model::InferencePrecisionName(precision)}, {"graph", graph},
                      {"attention", AttentionBackendName(backend)}, {"fused_qk_norm_rope", fused},
@@ -222,7 +226,8 @@ class ResultTable {
                      {"p90_ms", t.p90}, {"peak_allocated_gib", t.alloc_gib},
                      {"peak_reserved_gib", t.reserved_gib}, {"iters", plan_.iters},
                      {"depth_rel_err", e.depth}, {"depth_conf_rel_err", e.depth_conf},
-                     {"points_rel_err", e.points}, {"pose_max_abs_err", e.pose}});
+                     {"points_rel_err", e.points}, {"pose_max_abs_err", e.pose},
+                     {"pose_mean_abs_err", e.pose_mean}});
   }
 
   // A combination that does not run (e.g. no kernel of this backend for the shape): said, and

@@ -27,9 +27,9 @@
 #            (COLON3R_CHANNELS_LAST_HEADS), both: the A/B;
 #   kernel   the bf16-heads + graph forward (attention auto) at 1 / 8 / 32 frames, the A/B of the
 #            newest inference switches, COLON3R_BENCH_KERNEL_SWITCHES (one or two; default the
-#            heads' NHWC resize kernel COLON3R_FAST_UPSAMPLE and the folded LayerScale
-#            COLON3R_FOLD_LAYER_SCALE): both off, each alone, both on (on 2026-12-25 at 4fdd23e
-#            this part was the A/B of the vectorised q/k kernel, COLON3R_QK_NORM_ROPE_VECTORISED);
+#            heads' convolution epilogue kernel COLON3R_FUSED_HEAD_EPILOGUE and the folded
+#            LayerScale COLON3R_FOLD_LAYER_SCALE): both off, each alone, both on (earlier the A/B
+#            of the NHWC resize, COLON3R_FAST_UPSAMPLE, and of the vectorised q/k kernel);
 #   split    the whole forward at 1 / 8 / 32 frames, bf16-heads + graph, with the fused q/k norm +
 #            RoPE kernel on and off (its gain, and its error against float32), then the
 #            aggregator alone (no head): the heads are the difference;
@@ -74,10 +74,10 @@ for part in ${COLON3R_BENCH_PARTS:-predict heads kernel split update reliability
       done | tee "$R/bench-heads.md"
       ;;
     kernel)
-      # The A/B of the newest inference switches (default: the NHWC resize kernel, the folded
+      # The A/B of the newest inference switches (default: the heads' epilogue kernel, the folded
       # LayerScale), both off, each alone, both on. A switch set to off beforehand (its GPU test
       # failed, tools/gpu/session.sh) stays off: the runs that need it on are skipped.
-      read -r -a sw <<< "${COLON3R_BENCH_KERNEL_SWITCHES:-COLON3R_FAST_UPSAMPLE COLON3R_FOLD_LAYER_SCALE}"
+      read -r -a sw <<< "${COLON3R_BENCH_KERNEL_SWITCHES:-COLON3R_FUSED_HEAD_EPILOGUE COLON3R_FOLD_LAYER_SCALE}"
       for combo in "off off" "on off" "off on" "on on"; do
         set -- $combo
         if { [ "$1" = on ] && [ "${!sw[0]:-}" = off ]; } ||

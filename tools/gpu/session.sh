@@ -120,6 +120,7 @@ for step in $STEPS; do
     if [ -z "$failed" ] || echo "$failed" | grep -q 'ChannelsLast'; then export COLON3R_CHANNELS_LAST_HEADS=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'CudaUpsample'; then export COLON3R_FAST_UPSAMPLE=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'FoldedLayerScale'; then export COLON3R_FOLD_LAYER_SCALE=off; fi
+    if [ -z "$failed" ] || echo "$failed" | grep -q 'CudaEpilogue'; then export COLON3R_FUSED_HEAD_EPILOGUE=off; fi
     # (bf16-heads' bound test is about run.precision, which no switch turns off: its failure is
     # reported, not fallen back from.)
     if [ -z "$failed" ] || echo "$failed" | grep -q 'ConcurrentTrainingHeads\|RunConcurrently'; then export COLON3R_CONCURRENT_TRAINING_HEADS=off; fi
@@ -127,7 +128,7 @@ for step in $STEPS; do
     if [ -z "$failed" ] || echo "$failed" | grep -q 'SourceGraph\|CudaGraphTrainingSteps'; then export COLON3R_CUDA_GRAPH_SOURCE_LOSSES=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'TeacherScorer'; then export COLON3R_CUDA_GRAPH_RELIABILITY=off; fi
     if [ -z "$failed" ] || echo "$failed" | grep -q 'Overlapped\|ForkedWork'; then export COLON3R_OVERLAP_TEACHER=off; fi
-    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=${COLON3R_FUSED_QK_NORM_ROPE:-on} COLON3R_CONCURRENT_HEADS=${COLON3R_CONCURRENT_HEADS:-on} COLON3R_FUSED_RELIABILITY=${COLON3R_FUSED_RELIABILITY:-on} COLON3R_CHANNELS_LAST_HEADS=${COLON3R_CHANNELS_LAST_HEADS:-on} COLON3R_CUDA_GRAPH_TRAINING=${COLON3R_CUDA_GRAPH_TRAINING:-on} COLON3R_CUDA_GRAPH_SOURCE_LOSSES=${COLON3R_CUDA_GRAPH_SOURCE_LOSSES:-on} COLON3R_CUDA_GRAPH_RELIABILITY=${COLON3R_CUDA_GRAPH_RELIABILITY:-on} COLON3R_OVERLAP_TEACHER=${COLON3R_OVERLAP_TEACHER:-on} COLON3R_CONCURRENT_TRAINING_HEADS=${COLON3R_CONCURRENT_TRAINING_HEADS:-on} COLON3R_FAST_UPSAMPLE=${COLON3R_FAST_UPSAMPLE:-on} COLON3R_FOLD_LAYER_SCALE=${COLON3R_FOLD_LAYER_SCALE:-on}"
+    echo "gpu/session: gtest failed: the later steps run with COLON3R_FUSED_QK_NORM_ROPE=${COLON3R_FUSED_QK_NORM_ROPE:-on} COLON3R_CONCURRENT_HEADS=${COLON3R_CONCURRENT_HEADS:-on} COLON3R_FUSED_RELIABILITY=${COLON3R_FUSED_RELIABILITY:-on} COLON3R_CHANNELS_LAST_HEADS=${COLON3R_CHANNELS_LAST_HEADS:-on} COLON3R_CUDA_GRAPH_TRAINING=${COLON3R_CUDA_GRAPH_TRAINING:-on} COLON3R_CUDA_GRAPH_SOURCE_LOSSES=${COLON3R_CUDA_GRAPH_SOURCE_LOSSES:-on} COLON3R_CUDA_GRAPH_RELIABILITY=${COLON3R_CUDA_GRAPH_RELIABILITY:-on} COLON3R_OVERLAP_TEACHER=${COLON3R_OVERLAP_TEACHER:-on} COLON3R_CONCURRENT_TRAINING_HEADS=${COLON3R_CONCURRENT_TRAINING_HEADS:-on} COLON3R_FAST_UPSAMPLE=${COLON3R_FAST_UPSAMPLE:-on} COLON3R_FOLD_LAYER_SCALE=${COLON3R_FOLD_LAYER_SCALE:-on} COLON3R_FUSED_HEAD_EPILOGUE=${COLON3R_FUSED_HEAD_EPILOGUE:-on}"
   fi
   cat "$OUT/$step/table.md"; tail -5 "$OUT/$step/stderr.log"
 done

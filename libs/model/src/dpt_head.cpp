@@ -13,13 +13,17 @@
 
 #ifdef COLON3R_WITH_CUDA
 #include "cuda_element_type.hpp"
+#include "nhwc_epilogue.hpp"
 #include "upsample_nhwc.hpp"
 #endif
 
 namespace colon3r::model {
 namespace {
 
-ProcessSwitch g_fast_upsample{"COLON3R_FAST_UPSAMPLE", /*unset=*/false};
+// On by default since measured (PERF.md, 2026-12-25, second session, H100, bf16-heads + graph):
+// 8 frames 119.1 -> 112.5 ms, 32 frames 813.4 -> 787.5 ms, 1 frame even; its GPU test passed.
+ProcessSwitch g_fast_upsample{"COLON3R_FAST_UPSAMPLE", /*unset=*/true};
+ProcessSwitch g_fused_head_epilogue{"COLON3R_FUSED_HEAD_EPILOGUE", /*unset=*/false};
 
 #ifdef COLON3R_WITH_CUDA
 // The NHWC kernel's resize of x, or an undefined tensor where it does not apply.
@@ -48,6 +52,43 @@ at::Tensor ResizeNhwc(const at::Tensor& x, int64_t height, int64_t width) {
   COLON3R_CHECK(code == 0) << "NHWC bilinear resize launch: " << cuda::CudaErrorName(code);
   return out;
 }
+
+// A term the epilogue kernel can read: x's dtype and device, contiguous in `format`, `sizes`.
+bool KernelTerm(const at::Tensor& t, const at::Tensor& x, at::IntArrayRef sizes,
+                at::MemoryFormat format) {
+  return t.scalar_type() == x.scalar_type() && t.device() == x.device() && t.sizes() == sizes &&
+         t.is_contiguous(format);
+}
+
+// x = act(x + bias + position + skip) in place by the NHWC kernel; false (x untouched) where it
+// does not apply.
+bool EpilogueNhwc(const at::Tensor& x, const at::Tensor& bias, const ConvEpilogue& e) {
+  const std::optional<cuda::ElementType> type = cuda::ElementTypeOf(x.scalar_type());
+  if (!g_fused_head_epilogue.Enabled() || !type.has_value() || !x.is_cuda() || x.dim() != 4 ||
+      at::GradMode::is_enabled() || AutocastActive(at::kCUDA) ||
+      !x.is_contiguous(at::MemoryFormat::ChannelsLast) ||
+      (bias.defined() && !KernelTerm(bias, x, {x.size(1)}, at::MemoryFormat::Contiguous)) ||
+      (e.position.defined() && !KernelTerm(e.position, x, {x.size(2), x.size(3), x.size(1)},
+                                           at::MemoryFormat::Contiguous)) ||
+      (e.skip.defined() && !KernelTerm(e.skip, x, x.sizes(), at::MemoryFormat::ChannelsLast))) {
+    return false;
+  }
+  cuda::NhwcEpilogueArgs args;
+  args.type = *type;
+  args.input = x.data_ptr();
+  args.output = x.data_ptr();
+  args.bias = bias.defined() ? bias.data_ptr() : nullptr;
+  args.position = e.position.defined() ? e.position.data_ptr() : nullptr;
+  args.skip = e.skip.defined() ? e.skip.data_ptr() : nullptr;
+  args.image_pixels = x.size(2) * x.size(3);
+  args.pixels = x.size(0) * args.image_pixels;
+  args.channels = x.size(1);
+  args.relu = e.relu;
+  int code = 0;
+  if (!cuda::LaunchNhwcEpilogue(args, CurrentCudaStream(), &code)) return false;
+  COLON3R_CHECK(code == 0) << "NHWC convolution epilogue launch: " << cuda::CudaErrorName(code);
+  return true;
+}
 #endif
 
 // vggt/heads/utils.py make_sincos_pos_embed: [M] positions -> [M, dim] float32
@@ -71,6 +112,10 @@ void SetFastUpsample(bool enabled) { g_fast_upsample.Set(enabled); }
 
 bool FastUpsampleEnabled() { return g_fast_upsample.Enabled(); }
 
+void SetFusedHeadEpilogue(bool enabled) { g_fused_head_epilogue.Set(enabled); }
+
+bool FusedHeadEpilogueEnabled() { return g_fused_head_epilogue.Enabled(); }
+
 at::Tensor ResizeBilinear(const at::Tensor& x, int64_t height, int64_t width) {
 #ifdef COLON3R_WITH_CUDA
   if (at::Tensor fast = ResizeNhwc(x, height, width); fast.defined()) return fast;
@@ -80,10 +125,8 @@ at::Tensor ResizeBilinear(const at::Tensor& x, int64_t height, int64_t width) {
 
 bool ChannelsLastHeadsEnabled() { return g_channels_last_heads.Enabled(); }
 
-at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t height) {
-  const int64_t channels = x.size(1);
-  const int64_t h = x.size(2);
-  const int64_t w = x.size(3);
+at::Tensor UvPositionalEmbedding(int64_t channels, int64_t h, int64_t w, int64_t width,
+                                 int64_t height, const at::TensorOptions& options) {
   // create_uv_grid, in Python's double arithmetic and operation order.
   const double aspect = static_cast<double>(width) / static_cast<double>(height);
   const double diag = std::pow(std::pow(aspect, 2.0) + 1.0, 0.5);
@@ -93,7 +136,6 @@ at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t 
   const double right_x = span_x * static_cast<double>(w - 1) / static_cast<double>(w);
   const double top_y = -span_y * static_cast<double>(h - 1) / static_cast<double>(h);
   const double bottom_y = span_y * static_cast<double>(h - 1) / static_cast<double>(h);
-  const auto options = at::TensorOptions().dtype(x.scalar_type()).device(x.device());
   const at::Tensor xs = at::linspace(left_x, right_x, w, options);
   const at::Tensor ys = at::linspace(top_y, bottom_y, h, options);
   const at::Tensor uu = xs.unsqueeze(0).expand({h, w}).reshape({-1});  // meshgrid "xy"
@@ -102,9 +144,61 @@ at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t 
       at::cat({SinCosEmbedding(channels / 2, uu), SinCosEmbedding(channels / 2, vv)}, -1)
           .view({h, w, channels});
   emb = emb * 0.1;  // float32, as in the reference; in x's dtype when the head runs in bf16
-  if (emb.scalar_type() != x.scalar_type()) emb = emb.to(x.scalar_type());
-  return x + emb.permute({2, 0, 1}).unsqueeze(0).expand({x.size(0), -1, -1, -1});
+  const at::ScalarType dtype = c10::typeMetaToScalarType(options.dtype());
+  if (emb.scalar_type() != dtype) emb = emb.to(dtype);
+  return emb;
 }
+
+namespace {
+
+// x + position ([h,w,C]) broadcast over x's images ([N,C,h,w]).
+at::Tensor AddPosition(const at::Tensor& x, const at::Tensor& position) {
+  return x + position.permute({2, 0, 1}).unsqueeze(0).expand({x.size(0), -1, -1, -1});
+}
+
+}  // namespace
+
+at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t height) {
+  return AddPosition(x, UvPositionalEmbedding(x.size(1), x.size(2), x.size(3), width, height,
+                                              x.options()));
+}
+
+at::Tensor ConvolutionEpilogue(at::Tensor x, const at::Tensor& bias,
+                               const ConvEpilogue& epilogue) {
+#ifdef COLON3R_WITH_CUDA
+  if (EpilogueNhwc(x, bias, epilogue)) return x;
+#endif
+  if (bias.defined()) x = x + bias.view({1, -1, 1, 1});
+  if (epilogue.position.defined()) x = AddPosition(x, epilogue.position);
+  if (epilogue.skip.defined()) x = x + epilogue.skip;
+  if (epilogue.relu) x = at::relu(x);
+  return x;
+}
+
+namespace {
+
+// The convolution without its bias where the epilogue kernel may take it, then the epilogue
+// (bias included); otherwise the module's forward, then the epilogue's operators.
+bool EpilogueMayApply(const at::Tensor& x) {
+  return g_fused_head_epilogue.Enabled() && x.is_cuda() && !at::GradMode::is_enabled() &&
+         !AutocastActive(at::kCUDA);
+}
+
+at::Tensor ConvThen(const Conv2d& conv, const at::Tensor& x, const ConvEpilogue& epilogue = {}) {
+  if (!EpilogueMayApply(x)) return ConvolutionEpilogue(conv.Forward(x), {}, epilogue);
+  return ConvolutionEpilogue(at::conv2d(x, conv.weight(), {}, {conv.stride(), conv.stride()},
+                                        {conv.padding(), conv.padding()}),
+                             conv.bias(), epilogue);
+}
+
+at::Tensor ConvThen(const ConvTranspose2d& conv, const at::Tensor& x) {
+  if (!EpilogueMayApply(x)) return conv.Forward(x);
+  return ConvolutionEpilogue(
+      at::conv_transpose2d(x, conv.weight(), {}, {conv.stride(), conv.stride()}, {0, 0}),
+      conv.bias(), {});
+}
+
+}  // namespace
 
 // DPT ResidualConvUnit with VGGT's in-place ReLU: the skip adds ReLU(x), not x.
 class ResidualConvUnit : public torch::nn::Module {
@@ -118,7 +212,11 @@ class ResidualConvUnit : public torch::nn::Module {
   }
   at::Tensor Forward(const at::Tensor& x) const {
     const at::Tensor rectified = at::relu(x);
-    return conv2_->Forward(at::relu(conv1_->Forward(rectified))) + rectified;
+    ConvEpilogue relu;
+    relu.relu = true;
+    ConvEpilogue skip;
+    skip.skip = rectified;
+    return ConvThen(*conv2_, ConvThen(*conv1_, rectified, relu), skip);
   }
 
  private:
@@ -145,7 +243,7 @@ class FeatureFusionBlock : public torch::nn::Module {
     at::Tensor y = x;
     if (res_conf_unit1_) y = y + res_conf_unit1_->Forward(skip);
     y = res_conf_unit2_->Forward(y);
-    return out_conv_->Forward(ResizeBilinear(y, height, width));
+    return ConvThen(*out_conv_, ResizeBilinear(y, height, width));
   }
 
  private:
@@ -236,10 +334,13 @@ DptOutput DptHead::ForwardFrames(const std::vector<at::Tensor>& layers, int64_t 
     // [N, h*w, C] tokens -> [N, C, h, w]: a channels-last view, or a contiguous copy.
     x = channels_last ? x.view({x.size(0), patch_h, patch_w, x.size(-1)}).permute({0, 3, 1, 2})
                       : x.permute({0, 2, 1}).reshape({x.size(0), x.size(-1), patch_h, patch_w});
-    x = AddUvPositionalEmbedding(projects_[n]->Forward(x), width, height);
-    if (n == 0) x = resize0_->Forward(x);
-    if (n == 1) x = resize1_->Forward(x);
-    if (n == 3) x = resize3_->Forward(x);
+    ConvEpilogue position;
+    position.position = UvPositionalEmbedding(projects_[n]->weight().size(0), patch_h, patch_w,
+                                              width, height, x.options());
+    x = ConvThen(*projects_[n], x, position);
+    if (n == 0) x = ConvThen(*resize0_, x);
+    if (n == 1) x = ConvThen(*resize1_, x);
+    if (n == 3) x = ConvThen(*resize3_, x);
     taps.push_back(layer_rn_[n]->Forward(x));
   }
   // refinenet4(l4) -> size of l3, refinenet3(., l3) -> l2, refinenet2(., l2) -> l1,
@@ -248,10 +349,15 @@ DptOutput DptHead::ForwardFrames(const std::vector<at::Tensor>& layers, int64_t 
   out = refinenets_[2]->Forward(out, taps[2], taps[1].size(2), taps[1].size(3));
   out = refinenets_[1]->Forward(out, taps[1], taps[0].size(2), taps[0].size(3));
   out = refinenets_[0]->Forward(out, taps[0], 2 * taps[0].size(2), 2 * taps[0].size(3));
-  out = output_conv1_->Forward(out);
+  out = ConvThen(*output_conv1_, out);
   out = ResizeBilinear(out, patch_h * patch_size_, patch_w * patch_size_);
-  out = AddUvPositionalEmbedding(out, width, height);
-  out = output_conv2_2_->Forward(at::relu(output_conv2_0_->Forward(out)));
+  ConvEpilogue position;
+  position.position =
+      UvPositionalEmbedding(out.size(1), out.size(2), out.size(3), width, height, out.options());
+  out = ConvolutionEpilogue(out, {}, position);
+  ConvEpilogue relu;
+  relu.relu = true;
+  out = ConvThen(*output_conv2_2_, ConvThen(*output_conv2_0_, out, relu));
   // A bf16 / fp16 head: the activations (exp, expm1) and the outputs in float32.
   if (out.scalar_type() == at::kBFloat16 || out.scalar_type() == at::kHalf) out = out.to(at::kFloat);
 

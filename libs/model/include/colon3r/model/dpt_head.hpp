@@ -44,13 +44,35 @@ bool ChannelsLastHeadsEnabled();
 // LibTorch's, which ran at ~1/10 of HBM speed in the 8-frame VGGT-1B profile (9.7 ms in 10 calls);
 // LibTorch's formula, so the same values up to the float rounding of its order (GPU test
 // CudaUpsample.NhwcKernelEqualsLibTorch). Other layouts, dtypes or channel counts take LibTorch's
-// kernel. Off until measured; on with COLON3R_FAST_UPSAMPLE=on (or 1); process-wide.
+// kernel. On by default since measured (-6.6 ms of 119.1 at 8 frames, -25.9 of 813.4 at 32, on an
+// H100); off with COLON3R_FAST_UPSAMPLE=off (or 0); process-wide.
 void SetFastUpsample(bool enabled);
 bool FastUpsampleEnabled();
 
 // The heads' resize: at::upsample_bilinear2d (align_corners true), or the kernel above where it
 // applies. [N,C,h,w] -> [N,C,height,width], in x's memory format.
 at::Tensor ResizeBilinear(const at::Tensor& x, int64_t height, int64_t width);
+
+// Without autograd and autocast on CUDA, the element-wise tail of the heads' convolutions (the
+// bias, the UV positional embedding, a ReLU, a residual) on channels-last maps runs as one
+// project kernel (src/nhwc_epilogue.cu: 16 bytes of channels per thread) instead of LibTorch's
+// broadcast bias add (~0.7 TB/s on a channels-last output: 7.1 ms in 69 calls of the 8-frame
+// VGGT-1B profile) and the separate adds and ReLUs. The terms are summed in float32 and rounded
+// once (GPU test CudaEpilogue.*). Other layouts, dtypes or channel counts take the operators. Off
+// until measured; on with COLON3R_FUSED_HEAD_EPILOGUE=on (or 1); process-wide.
+void SetFusedHeadEpilogue(bool enabled);
+bool FusedHeadEpilogueEnabled();
+
+// The terms after a convolution (ConvolutionEpilogue): each optional.
+struct ConvEpilogue {
+  at::Tensor position;  // [h,w,C] in the map's dtype: added to every image (UvPositionalEmbedding)
+  at::Tensor skip;      // [N,C,h,w]: added
+  bool relu = false;    // ReLU last
+};
+
+// act(x + bias + position + skip) for x [N,C,h,w] (bias [C] or undefined): the kernel above where
+// it applies (x then is overwritten and returned), else the operators in that order.
+at::Tensor ConvolutionEpilogue(at::Tensor x, const at::Tensor& bias, const ConvEpilogue& epilogue);
 
 class DptHead : public torch::nn::Module {
  public:
@@ -86,5 +108,8 @@ class DptHead : public torch::nn::Module {
 // The UV positional embedding of a [N,C,h,w] map for an image of aspect `width/height`
 // (§5, _apply_pos_embed: float64 tables cast to float32, times 0.1): x + 0.1 * emb.
 at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t height);
+// Its 0.1 * emb alone as [h,w,C] (contiguous) in `options`' dtype and device.
+at::Tensor UvPositionalEmbedding(int64_t channels, int64_t h, int64_t w, int64_t width,
+                                 int64_t height, const at::TensorOptions& options);
 
 }  // namespace colon3r::model

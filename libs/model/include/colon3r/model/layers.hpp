@@ -122,6 +122,8 @@ class Conv2d : public torch::nn::Module, public Initializable {
   void ResetParameters(at::Generator& generator) override;
   const at::Tensor& weight() const { return weight_; }
   const at::Tensor& bias() const { return bias_; }  // undefined without bias
+  int64_t stride() const { return stride_; }
+  int64_t padding() const { return padding_; }
 
  private:
   at::Tensor weight_;
@@ -139,6 +141,7 @@ class ConvTranspose2d : public torch::nn::Module, public Initializable {
   void ResetParameters(at::Generator& generator) override;
   const at::Tensor& weight() const { return weight_; }
   const at::Tensor& bias() const { return bias_; }
+  int64_t stride() const { return stride_; }
 
  private:
   at::Tensor weight_;
