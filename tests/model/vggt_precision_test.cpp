@@ -667,14 +667,17 @@ TEST(CudaEpilogue, KernelEqualsTheOperators) {
       {2, 256, 37, 37}, {3, 128, 30, 21}, {1, 32, 7, 9}, {2, 20, 5, 6}};
   for (const auto& [n, c, h, w] : shapes) {
     for (const at::ScalarType type : {at::kFloat, at::kHalf, at::kBFloat16}) {
-      for (int terms = 1; terms < 16; ++terms) {  // bits: bias, position, skip, relu
+      for (int terms = 1; terms < 16; ++terms) {  // bits: bias, uv embedding, skip, relu
         SCOPED_TRACE(std::to_string(c) + " x " + std::to_string(h) + " x " + std::to_string(w) +
                      ", " + c10::toString(type) + ", terms " + std::to_string(terms));
         const at::Tensor x =
             random({n, c, h, w}, type).contiguous(at::MemoryFormat::ChannelsLast);
         const at::Tensor bias = (terms & 1) != 0 ? random({c}, type) : at::Tensor();
         ConvEpilogue e;
-        if ((terms & 2) != 0) e.position = random({h, w, c}, type);
+        if ((terms & 2) != 0) {
+          e.uv_width = 14 * w;
+          e.uv_height = 14 * h;
+        }
         if ((terms & 4) != 0) {
           e.skip = random({n, c, h, w}, type).contiguous(at::MemoryFormat::ChannelsLast);
         }
@@ -740,9 +743,9 @@ TEST(CudaEpilogue, FusedHeadsStayWithinTheBf16Bound) {
 }
 
 TEST(FusedHeadEpilogueSwitchDeathTest, StartsAsTheEnvironmentSays) {
-  // off until measured
+  // on since measured
   ExpectSwitchStartsAsTheEnvironmentSays("COLON3R_FUSED_HEAD_EPILOGUE",
-                                         &FusedHeadEpilogueEnabled, /*unset=*/false);
+                                         &FusedHeadEpilogueEnabled, /*unset=*/true);
 }
 
 TEST(ConcurrentHeadsSwitchDeathTest, TrainingHeadsStartAsTheEnvironmentSays) {

@@ -23,7 +23,9 @@ namespace {
 // On by default since measured (PERF.md, 2026-12-25, second session, H100, bf16-heads + graph):
 // 8 frames 119.1 -> 112.5 ms, 32 frames 813.4 -> 787.5 ms, 1 frame even; its GPU test passed.
 ProcessSwitch g_fast_upsample{"COLON3R_FAST_UPSAMPLE", /*unset=*/true};
-ProcessSwitch g_fused_head_epilogue{"COLON3R_FUSED_HEAD_EPILOGUE", /*unset=*/false};
+// On by default since measured (PERF.md, 2026-12-25, second session, call 3, H100, bf16-heads +
+// graph): 8 frames 111.7 -> 107.8 ms, 32 frames 774.9 -> 767.3 ms, 1 frame even; errors unchanged.
+ProcessSwitch g_fused_head_epilogue{"COLON3R_FUSED_HEAD_EPILOGUE", /*unset=*/true};
 
 #ifdef COLON3R_WITH_CUDA
 // The NHWC kernel's resize of x, or an undefined tensor where it does not apply.
@@ -60,17 +62,18 @@ bool KernelTerm(const at::Tensor& t, const at::Tensor& x, at::IntArrayRef sizes,
          t.is_contiguous(format);
 }
 
-// x = act(x + bias + position + skip) in place by the NHWC kernel; false (x untouched) where it
-// does not apply.
-bool EpilogueNhwc(const at::Tensor& x, const at::Tensor& bias, const ConvEpilogue& e) {
+// x = act(x + bias + position + skip) in place by the NHWC kernel (position [h,w,C]); false (x
+// untouched) where it does not apply.
+bool EpilogueNhwc(const at::Tensor& x, const at::Tensor& bias, const at::Tensor& position,
+                  const at::Tensor& skip, bool relu) {
   const std::optional<cuda::ElementType> type = cuda::ElementTypeOf(x.scalar_type());
   if (!g_fused_head_epilogue.Enabled() || !type.has_value() || !x.is_cuda() || x.dim() != 4 ||
       at::GradMode::is_enabled() || AutocastActive(at::kCUDA) ||
       !x.is_contiguous(at::MemoryFormat::ChannelsLast) ||
       (bias.defined() && !KernelTerm(bias, x, {x.size(1)}, at::MemoryFormat::Contiguous)) ||
-      (e.position.defined() && !KernelTerm(e.position, x, {x.size(2), x.size(3), x.size(1)},
-                                           at::MemoryFormat::Contiguous)) ||
-      (e.skip.defined() && !KernelTerm(e.skip, x, x.sizes(), at::MemoryFormat::ChannelsLast))) {
+      (position.defined() && !KernelTerm(position, x, {x.size(2), x.size(3), x.size(1)},
+                                         at::MemoryFormat::Contiguous)) ||
+      (skip.defined() && !KernelTerm(skip, x, x.sizes(), at::MemoryFormat::ChannelsLast))) {
     return false;
   }
   cuda::NhwcEpilogueArgs args;
@@ -78,12 +81,12 @@ bool EpilogueNhwc(const at::Tensor& x, const at::Tensor& bias, const ConvEpilogu
   args.input = x.data_ptr();
   args.output = x.data_ptr();
   args.bias = bias.defined() ? bias.data_ptr() : nullptr;
-  args.position = e.position.defined() ? e.position.data_ptr() : nullptr;
-  args.skip = e.skip.defined() ? e.skip.data_ptr() : nullptr;
+  args.position = position.defined() ? position.data_ptr() : nullptr;
+  args.skip = skip.defined() ? skip.data_ptr() : nullptr;
   args.image_pixels = x.size(2) * x.size(3);
   args.pixels = x.size(0) * args.image_pixels;
   args.channels = x.size(1);
-  args.relu = e.relu;
+  args.relu = relu;
   int code = 0;
   if (!cuda::LaunchNhwcEpilogue(args, CurrentCudaStream(), &code)) return false;
   COLON3R_CHECK(code == 0) << "NHWC convolution epilogue launch: " << cuda::CudaErrorName(code);
@@ -165,11 +168,16 @@ at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t 
 
 at::Tensor ConvolutionEpilogue(at::Tensor x, const at::Tensor& bias,
                                const ConvEpilogue& epilogue) {
+  const at::Tensor position =
+      epilogue.uv_width > 0 ? UvPositionalEmbedding(x.size(1), x.size(2), x.size(3),
+                                                    epilogue.uv_width, epilogue.uv_height,
+                                                    x.options())
+                            : at::Tensor();
 #ifdef COLON3R_WITH_CUDA
-  if (EpilogueNhwc(x, bias, epilogue)) return x;
+  if (EpilogueNhwc(x, bias, position, epilogue.skip, epilogue.relu)) return x;
 #endif
   if (bias.defined()) x = x + bias.view({1, -1, 1, 1});
-  if (epilogue.position.defined()) x = AddPosition(x, epilogue.position);
+  if (position.defined()) x = AddPosition(x, position);
   if (epilogue.skip.defined()) x = x + epilogue.skip;
   if (epilogue.relu) x = at::relu(x);
   return x;
@@ -334,10 +342,10 @@ DptOutput DptHead::ForwardFrames(const std::vector<at::Tensor>& layers, int64_t 
     // [N, h*w, C] tokens -> [N, C, h, w]: a channels-last view, or a contiguous copy.
     x = channels_last ? x.view({x.size(0), patch_h, patch_w, x.size(-1)}).permute({0, 3, 1, 2})
                       : x.permute({0, 2, 1}).reshape({x.size(0), x.size(-1), patch_h, patch_w});
-    ConvEpilogue position;
-    position.position = UvPositionalEmbedding(projects_[n]->weight().size(0), patch_h, patch_w,
-                                              width, height, x.options());
-    x = ConvThen(*projects_[n], x, position);
+    ConvEpilogue uv;
+    uv.uv_width = width;
+    uv.uv_height = height;
+    x = ConvThen(*projects_[n], x, uv);
     if (n == 0) x = ConvThen(*resize0_, x);
     if (n == 1) x = ConvThen(*resize1_, x);
     if (n == 3) x = ConvThen(*resize3_, x);
@@ -351,10 +359,10 @@ DptOutput DptHead::ForwardFrames(const std::vector<at::Tensor>& layers, int64_t 
   out = refinenets_[0]->Forward(out, taps[0], 2 * taps[0].size(2), 2 * taps[0].size(3));
   out = ConvThen(*output_conv1_, out);
   out = ResizeBilinear(out, patch_h * patch_size_, patch_w * patch_size_);
-  ConvEpilogue position;
-  position.position =
-      UvPositionalEmbedding(out.size(1), out.size(2), out.size(3), width, height, out.options());
-  out = ConvolutionEpilogue(out, {}, position);
+  ConvEpilogue uv;
+  uv.uv_width = width;
+  uv.uv_height = height;
+  out = ConvolutionEpilogue(out, {}, uv);
   ConvEpilogue relu;
   relu.relu = true;
   out = ConvThen(*output_conv2_2_, ConvThen(*output_conv2_0_, out, relu));

@@ -261,7 +261,10 @@ ProcessSwitch g_concurrent_heads{"COLON3R_CONCURRENT_HEADS", /*unset=*/true};
 // teacher overlapped: 52.5 -> 44.3 ms per update); its GPU test passed in the same call.
 ProcessSwitch g_concurrent_training_heads{"COLON3R_CONCURRENT_TRAINING_HEADS", /*unset=*/true};
 
-// Off until measured (PERF.md, 2026-12-25, second session).
+// Off: measured faster (PERF.md, 2026-12-25, second session, H100: 8 frames -4.3 ms, 32 frames
+// -12.0 ms) and within its GPU test's bound, but the 1B model's pose encoding moved further from
+// float32 with it (mean absolute error 5.7e-3 -> 7.2e-3 at 8 frames; depth and points unchanged),
+// unexplained: opt-in until that is understood.
 ProcessSwitch g_fold_layer_scale{"COLON3R_FOLD_LAYER_SCALE", /*unset=*/false};
 }  // namespace
 

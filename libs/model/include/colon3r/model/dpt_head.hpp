@@ -58,20 +58,23 @@ at::Tensor ResizeBilinear(const at::Tensor& x, int64_t height, int64_t width);
 // project kernel (src/nhwc_epilogue.cu: 16 bytes of channels per thread) instead of LibTorch's
 // broadcast bias add (~0.7 TB/s on a channels-last output: 7.1 ms in 69 calls of the 8-frame
 // VGGT-1B profile) and the separate adds and ReLUs. The terms are summed in float32 and rounded
-// once (GPU test CudaEpilogue.*). Other layouts, dtypes or channel counts take the operators. Off
-// until measured; on with COLON3R_FUSED_HEAD_EPILOGUE=on (or 1); process-wide.
+// once (GPU test CudaEpilogue.*). Other layouts, dtypes or channel counts take the operators. On
+// by default since measured (-3.9 ms of 111.7 at 8 frames, -7.6 of 774.9 at 32, on an H100); off
+// with COLON3R_FUSED_HEAD_EPILOGUE=off (or 0); process-wide.
 void SetFusedHeadEpilogue(bool enabled);
 bool FusedHeadEpilogueEnabled();
 
 // The terms after a convolution (ConvolutionEpilogue): each optional.
 struct ConvEpilogue {
-  at::Tensor position;  // [h,w,C] in the map's dtype: added to every image (UvPositionalEmbedding)
-  at::Tensor skip;      // [N,C,h,w]: added
-  bool relu = false;    // ReLU last
+  // > 0: the UV positional embedding of an image of this size (AddUvPositionalEmbedding), made
+  // for the map's own channels, size and dtype (under autocast the convolution's output dtype).
+  int64_t uv_width = 0, uv_height = 0;
+  at::Tensor skip;    // [N,C,h,w]: added
+  bool relu = false;  // ReLU last
 };
 
-// act(x + bias + position + skip) for x [N,C,h,w] (bias [C] or undefined): the kernel above where
-// it applies (x then is overwritten and returned), else the operators in that order.
+// act(x + bias + uv + skip) for x [N,C,h,w] (bias [C] or undefined): the kernel above where it
+// applies (x then is overwritten and returned), else the operators in that order.
 at::Tensor ConvolutionEpilogue(at::Tensor x, const at::Tensor& bias, const ConvEpilogue& epilogue);
 
 class DptHead : public torch::nn::Module {

@@ -140,7 +140,8 @@ class Vggt : public torch::nn::Module {
 void SetConcurrentHeads(bool enabled);
 bool ConcurrentHeadsEnabled();
 // Whether SetInferencePrecision folds the aggregator's LayerScale (Vggt::FoldLayerScale) for the
-// bf16 precisions: off until measured; on with COLON3R_FOLD_LAYER_SCALE=on (or 1). Process-wide.
+// bf16 precisions: -4.3 ms of 111.7 at 8 frames on an H100, but the pose encoding's error against
+// float32 grew with it (vggt.cpp): off unless COLON3R_FOLD_LAYER_SCALE=on (or 1). Process-wide.
 void SetFoldLayerScale(bool enabled);
 bool FoldLayerScaleEnabled();
 // The same with autograd on (a training forward; COLON3R_CONCURRENT_HEADS on too): autograd
