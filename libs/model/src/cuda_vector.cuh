@@ -1,13 +1,18 @@
 #pragma once
 
-// Device helpers shared by the model's CUDA kernels (qk_norm_rope.cu, upsample_nhwc.cu): an
-// element of float32 / half / bf16 to float32 and back (round to nearest), and 16-byte vectors of
-// them (kLanes<T> elements) loaded into and stored from float32 registers. Pointers given to the
-// vector forms must be 16-byte aligned.
+// Helpers shared by the model's CUDA kernels (qk_norm_rope.cu, upsample_nhwc.cu,
+// nhwc_epilogue.cu): on the device, an element of float32 / half / bf16 to float32 and back (round
+// to nearest), and 16-byte vectors of them (kLanes<T> elements) loaded into and stored from
+// float32 registers (pointers 16-byte aligned); on the host, the alignment check and the launch
+// for an ElementType.
 
 #include <cuda_bf16.h>
 #include <cuda_fp16.h>
 #include <cuda_runtime.h>
+
+#include <cstdint>
+
+#include "qk_norm_rope.hpp"  // ElementType
 
 namespace colon3r::model::cuda {
 
@@ -38,6 +43,26 @@ __device__ __forceinline__ void StoreVector(T* p, const float* in) {
 #pragma unroll
   for (int i = 0; i < kLanes<T>; ++i) FromFloat(in[i], &e[i]);
   *reinterpret_cast<uint4*>(p) = raw;
+}
+
+// True when p is 16-byte aligned, as the vector loads and stores need.
+inline bool Aligned16(const void* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; }
+
+template <typename T>
+struct ElementTag {
+  using type = T;
+};
+
+// launch(ElementTag<T>{}) with T the C++ element type of `type` (float, __half, __nv_bfloat16);
+// `otherwise` for a value outside ElementType.
+template <typename R, typename F>
+R WithElementType(ElementType type, R otherwise, F&& launch) {
+  switch (type) {
+    case ElementType::kFloat32: return launch(ElementTag<float>{});
+    case ElementType::kFloat16: return launch(ElementTag<__half>{});
+    case ElementType::kBfloat16: return launch(ElementTag<__nv_bfloat16>{});
+  }
+  return otherwise;
 }
 
 }  // namespace colon3r::model::cuda

@@ -56,8 +56,6 @@ bool Launch(const NhwcEpilogueArgs& a, cudaStream_t stream, int* code) {
   return true;
 }
 
-bool Aligned(const void* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; }
-
 }  // namespace
 
 bool LaunchNhwcEpilogue(const NhwcEpilogueArgs& args, void* stream, int* code) {
@@ -67,15 +65,12 @@ bool LaunchNhwcEpilogue(const NhwcEpilogueArgs& args, void* stream, int* code) {
   }
   for (const void* p : {args.input, static_cast<const void*>(args.output), args.bias,
                         args.position, args.skip}) {
-    if (p != nullptr && !Aligned(p)) return false;
+    if (p != nullptr && !Aligned16(p)) return false;
   }
   const auto s = static_cast<cudaStream_t>(stream);
-  switch (args.type) {
-    case ElementType::kFloat32: return Launch<float>(args, s, code);
-    case ElementType::kFloat16: return Launch<__half>(args, s, code);
-    case ElementType::kBfloat16: return Launch<__nv_bfloat16>(args, s, code);
-  }
-  return false;
+  return WithElementType(args.type, false, [&](auto tag) {
+    return Launch<typename decltype(tag)::type>(args, s, code);
+  });
 }
 
 }  // namespace colon3r::model::cuda

@@ -192,8 +192,6 @@ __global__ void QkNormRopeVectorKernel(QkNormRopeArgs a, unsigned total_rows, in
   StoreVector(dst, out);
 }
 
-bool Aligned(const void* p) { return reinterpret_cast<uintptr_t>(p) % 16 == 0; }
-
 // Launches the vectorised kernel when it takes these arguments (see above); false otherwise.
 template <typename T>
 bool LaunchVector(const QkNormRopeArgs& a, cudaStream_t stream, int* code) {
@@ -210,7 +208,7 @@ bool LaunchVector(const QkNormRopeArgs& a, cudaStream_t stream, int* code) {
   }
   for (const void* p : {a.qkv, a.q_weight, a.q_bias, a.k_weight, a.k_bias, a.cos, a.sin,
                         static_cast<const void*>(a.q_out), static_cast<const void*>(a.k_out)}) {
-    if (p != nullptr && !Aligned(p)) return false;
+    if (p != nullptr && !Aligned16(p)) return false;
   }
   int log2_width = 0;
   while ((1 << log2_width) < width) ++log2_width;
@@ -241,12 +239,9 @@ int LaunchQkNormRope(const QkNormRopeArgs& args, void* stream) {
   }
   if (args.batch * args.tokens * args.heads == 0) return 0;
   const auto s = static_cast<cudaStream_t>(stream);
-  switch (args.type) {
-    case ElementType::kFloat32: return Launch<float>(args, s);
-    case ElementType::kFloat16: return Launch<__half>(args, s);
-    case ElementType::kBfloat16: return Launch<__nv_bfloat16>(args, s);
-  }
-  return static_cast<int>(cudaErrorInvalidValue);
+  return WithElementType(args.type, static_cast<int>(cudaErrorInvalidValue), [&](auto tag) {
+    return Launch<typename decltype(tag)::type>(args, s);
+  });
 }
 
 const char* CudaErrorName(int code) { return cudaGetErrorString(static_cast<cudaError_t>(code)); }

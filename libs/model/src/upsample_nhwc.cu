@@ -91,17 +91,11 @@ bool LaunchBilinearNhwc(const BilinearNhwcArgs& args, void* stream, int* code) {
       args.out_h <= 0 || args.out_w <= 0) {
     return false;
   }
-  if (reinterpret_cast<uintptr_t>(args.input) % 16 != 0 ||
-      reinterpret_cast<uintptr_t>(args.output) % 16 != 0) {
-    return false;
-  }
+  if (!Aligned16(args.input) || !Aligned16(args.output)) return false;
   const auto s = static_cast<cudaStream_t>(stream);
-  switch (args.type) {
-    case ElementType::kFloat32: return Launch<float>(args, s, code);
-    case ElementType::kFloat16: return Launch<__half>(args, s, code);
-    case ElementType::kBfloat16: return Launch<__nv_bfloat16>(args, s, code);
-  }
-  return false;
+  return WithElementType(args.type, false, [&](auto tag) {
+    return Launch<typename decltype(tag)::type>(args, s, code);
+  });
 }
 
 }  // namespace colon3r::model::cuda
