@@ -188,7 +188,9 @@ __global__ void QkNormRopeVectorKernel(QkNormRopeArgs a, unsigned total_rows, in
     out[i] = x[i] * c[i] + (low ? -p : p) * s[i];
   }
   T* dst = static_cast<T*>(r.slot == 0 ? a.q_out : a.k_out) +
-           (static_cast<int64_t>(r.b * static_cast<unsigned>(a.heads) + r.h) * a.tokens + r.n) * d + first;
+           (static_cast<int64_t>(r.b * static_cast<unsigned>(a.heads) + r.h) * a.tokens + r.n) *
+               d +
+           first;
   StoreVector(dst, out);
 }
 
