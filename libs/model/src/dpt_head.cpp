@@ -27,6 +27,13 @@ ProcessSwitch g_fast_upsample{"COLON3R_FAST_UPSAMPLE", /*unset=*/true};
 // graph): 8 frames 111.7 -> 107.8 ms, 32 frames 774.9 -> 767.3 ms, 1 frame even; errors unchanged.
 ProcessSwitch g_fused_head_epilogue{"COLON3R_FUSED_HEAD_EPILOGUE", /*unset=*/true};
 
+// Whether the epilogue kernel may take a map like x: the switch on, CUDA, no autograd or autocast
+// (the layout, dtype and sizes are EpilogueNhwc's to check).
+bool EpilogueMayApply(const at::Tensor& x) {
+  return g_fused_head_epilogue.Enabled() && x.is_cuda() && !at::GradMode::is_enabled() &&
+         !AutocastActive(at::kCUDA);
+}
+
 #ifdef COLON3R_WITH_CUDA
 // The NHWC kernel's resize of x, or an undefined tensor where it does not apply.
 at::Tensor ResizeNhwc(const at::Tensor& x, int64_t height, int64_t width) {
@@ -67,8 +74,7 @@ bool KernelTerm(const at::Tensor& t, const at::Tensor& x, at::IntArrayRef sizes,
 bool EpilogueNhwc(const at::Tensor& x, const at::Tensor& bias, const at::Tensor& position,
                   const at::Tensor& skip, bool relu) {
   const std::optional<cuda::ElementType> type = cuda::ElementTypeOf(x.scalar_type());
-  if (!g_fused_head_epilogue.Enabled() || !type.has_value() || !x.is_cuda() || x.dim() != 4 ||
-      at::GradMode::is_enabled() || AutocastActive(at::kCUDA) ||
+  if (!EpilogueMayApply(x) || !type.has_value() || x.dim() != 4 ||
       !x.is_contiguous(at::MemoryFormat::ChannelsLast) ||
       (bias.defined() && !KernelTerm(bias, x, {x.size(1)}, at::MemoryFormat::Contiguous)) ||
       (position.defined() && !KernelTerm(position, x, {x.size(2), x.size(3), x.size(1)},
@@ -128,6 +134,10 @@ at::Tensor ResizeBilinear(const at::Tensor& x, int64_t height, int64_t width) {
 
 bool ChannelsLastHeadsEnabled() { return g_channels_last_heads.Enabled(); }
 
+namespace {
+
+// The UV positional embedding of a [N,C,h,w] map for an image of aspect width / height, 0.1 * emb
+// as [h,w,C] (contiguous) in `options`' dtype and device.
 at::Tensor UvPositionalEmbedding(int64_t channels, int64_t h, int64_t w, int64_t width,
                                  int64_t height, const at::TensorOptions& options) {
   // create_uv_grid, in Python's double arithmetic and operation order.
@@ -152,19 +162,12 @@ at::Tensor UvPositionalEmbedding(int64_t channels, int64_t h, int64_t w, int64_t
   return emb;
 }
 
-namespace {
-
 // x + position ([h,w,C]) broadcast over x's images ([N,C,h,w]).
 at::Tensor AddPosition(const at::Tensor& x, const at::Tensor& position) {
   return x + position.permute({2, 0, 1}).unsqueeze(0).expand({x.size(0), -1, -1, -1});
 }
 
 }  // namespace
-
-at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t height) {
-  return AddPosition(x, UvPositionalEmbedding(x.size(1), x.size(2), x.size(3), width, height,
-                                              x.options()));
-}
 
 at::Tensor ConvolutionEpilogue(at::Tensor x, const at::Tensor& bias,
                                const ConvEpilogue& epilogue) {
@@ -187,11 +190,6 @@ namespace {
 
 // The convolution without its bias where the epilogue kernel may take it, then the epilogue
 // (bias included); otherwise the module's forward, then the epilogue's operators.
-bool EpilogueMayApply(const at::Tensor& x) {
-  return g_fused_head_epilogue.Enabled() && x.is_cuda() && !at::GradMode::is_enabled() &&
-         !AutocastActive(at::kCUDA);
-}
-
 at::Tensor ConvThen(const Conv2d& conv, const at::Tensor& x, const ConvEpilogue& epilogue = {}) {
   if (!EpilogueMayApply(x)) return ConvolutionEpilogue(conv.Forward(x), {}, epilogue);
   return ConvolutionEpilogue(at::conv2d(x, conv.weight(), {}, {conv.stride(), conv.stride()},
@@ -220,11 +218,8 @@ class ResidualConvUnit : public torch::nn::Module {
   }
   at::Tensor Forward(const at::Tensor& x) const {
     const at::Tensor rectified = at::relu(x);
-    ConvEpilogue relu;
-    relu.relu = true;
-    ConvEpilogue skip;
-    skip.skip = rectified;
-    return ConvThen(*conv2_, ConvThen(*conv1_, rectified, relu), skip);
+    return ConvThen(*conv2_, ConvThen(*conv1_, rectified, ConvEpilogue::Relu()),
+                    ConvEpilogue::Skip(rectified));
   }
 
  private:
@@ -342,10 +337,7 @@ DptOutput DptHead::ForwardFrames(const std::vector<at::Tensor>& layers, int64_t 
     // [N, h*w, C] tokens -> [N, C, h, w]: a channels-last view, or a contiguous copy.
     x = channels_last ? x.view({x.size(0), patch_h, patch_w, x.size(-1)}).permute({0, 3, 1, 2})
                       : x.permute({0, 2, 1}).reshape({x.size(0), x.size(-1), patch_h, patch_w});
-    ConvEpilogue uv;
-    uv.uv_width = width;
-    uv.uv_height = height;
-    x = ConvThen(*projects_[n], x, uv);
+    x = ConvThen(*projects_[n], x, ConvEpilogue::Uv(width, height));
     if (n == 0) x = ConvThen(*resize0_, x);
     if (n == 1) x = ConvThen(*resize1_, x);
     if (n == 3) x = ConvThen(*resize3_, x);
@@ -359,13 +351,8 @@ DptOutput DptHead::ForwardFrames(const std::vector<at::Tensor>& layers, int64_t 
   out = refinenets_[0]->Forward(out, taps[0], 2 * taps[0].size(2), 2 * taps[0].size(3));
   out = ConvThen(*output_conv1_, out);
   out = ResizeBilinear(out, patch_h * patch_size_, patch_w * patch_size_);
-  ConvEpilogue uv;
-  uv.uv_width = width;
-  uv.uv_height = height;
-  out = ConvolutionEpilogue(out, {}, uv);
-  ConvEpilogue relu;
-  relu.relu = true;
-  out = ConvThen(*output_conv2_2_, ConvThen(*output_conv2_0_, out, relu));
+  out = ConvolutionEpilogue(out, {}, ConvEpilogue::Uv(width, height));
+  out = ConvThen(*output_conv2_2_, ConvThen(*output_conv2_0_, out, ConvEpilogue::Relu()));
   // A bf16 / fp16 head: the activations (exp, expm1) and the outputs in float32.
   if (out.scalar_type() == at::kBFloat16 || out.scalar_type() == at::kHalf) out = out.to(at::kFloat);
 

@@ -66,11 +66,29 @@ bool FusedHeadEpilogueEnabled();
 
 // The terms after a convolution (ConvolutionEpilogue): each optional.
 struct ConvEpilogue {
-  // > 0: the UV positional embedding of an image of this size (AddUvPositionalEmbedding), made
-  // for the map's own channels, size and dtype (under autocast the convolution's output dtype).
+  // > 0: the UV positional embedding of an image of this size (§5, _apply_pos_embed: float64
+  // tables cast to float32, times 0.1), made for the map's own channels, size and dtype (under
+  // autocast the convolution's output dtype).
   int64_t uv_width = 0, uv_height = 0;
   at::Tensor skip;    // [N,C,h,w]: added
   bool relu = false;  // ReLU last
+
+  static ConvEpilogue Uv(int64_t width, int64_t height) {
+    ConvEpilogue e;
+    e.uv_width = width;
+    e.uv_height = height;
+    return e;
+  }
+  static ConvEpilogue Skip(at::Tensor skip) {
+    ConvEpilogue e;
+    e.skip = std::move(skip);
+    return e;
+  }
+  static ConvEpilogue Relu() {
+    ConvEpilogue e;
+    e.relu = true;
+    return e;
+  }
 };
 
 // act(x + bias + uv + skip) for x [N,C,h,w] (bias [C] or undefined): the kernel above where it
@@ -108,11 +126,5 @@ class DptHead : public torch::nn::Module {
   std::shared_ptr<Conv2d> output_conv2_2_;
 };
 
-// The UV positional embedding of a [N,C,h,w] map for an image of aspect `width/height`
-// (§5, _apply_pos_embed: float64 tables cast to float32, times 0.1): x + 0.1 * emb.
-at::Tensor AddUvPositionalEmbedding(const at::Tensor& x, int64_t width, int64_t height);
-// Its 0.1 * emb alone as [h,w,C] (contiguous) in `options`' dtype and device.
-at::Tensor UvPositionalEmbedding(int64_t channels, int64_t h, int64_t w, int64_t width,
-                                 int64_t height, const at::TensorOptions& options);
 
 }  // namespace colon3r::model
